@@ -18,16 +18,19 @@ import jsonschema
 import numpy as np
 import orjson
 import pytest
+import real_dbc
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
+from real_dbc import needs_real_dbc
 
 from canest.config import parse_config
 from canest.estimators.base import Estimate, SensorSnapshot
 from canest.logs.fast_writer import FastMcapWriter
 from canest.logs.frames import read_frames
+from canest.service.codec import MessageEncoder, SignalCodec
 from canest.service.outputs import (
     SIDESLIP_SIGNALS,
     STATUS_SIGNALS,
@@ -122,7 +125,7 @@ def test_sequenced_messages_read_back_in_order_with_their_sequence_numbers() -> 
 _value = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True, width=64),
     st.floats(-1e6, 1e6),
-    st.sampled_from([0.0, 1.0, -0.5, 0.5, 1e-9]),
+    st.sampled_from([0.0, 1.0, -0.5, 0.5, 1e-9, math.inf, -math.inf, math.nan]),
 )
 
 
@@ -147,6 +150,25 @@ def test_the_compiled_packer_encodes_like_the_dict_encoder(data, encoders: dict)
     )
     values = data.draw(st.lists(_value, min_size=len(names), max_size=len(names)))
     encoder = encoders[key]
+    assert encoder.packer(names)(values) == encoder.encode(dict(zip(names, values, strict=True)))
+
+
+@needs_real_dbc
+@settings(max_examples=100, deadline=None)
+@given(data=st.data())
+def test_the_generated_packer_handles_big_endian_and_unlimited_signals(data) -> None:  # type: ignore[no-untyped-def]
+    """Real cars' messages: Motorola signals, signals without DBC limits (no clamp, ±inf = 0)."""
+    db = real_dbc.load(real_dbc.TOYOTA if data.draw(st.booleans()) else real_dbc.VW)
+    messages = [m for m in db.messages if m.length <= 8 and m.signals]
+    message = data.draw(st.sampled_from(messages))
+    codecs = {
+        s.name: SignalCodec.compile(s, message.length) for s in message.signals if not s.is_float
+    }
+    if not codecs:
+        return
+    names = data.draw(st.permutations(sorted(codecs)))
+    encoder = MessageEncoder(codecs, message.length)
+    values = data.draw(st.lists(_value, min_size=len(names), max_size=len(names)))
     assert encoder.packer(names)(values) == encoder.encode(dict(zip(names, values, strict=True)))
 
 

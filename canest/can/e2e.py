@@ -63,13 +63,28 @@ def e2e_crc(data_id: int, payload: bytes | bytearray | memoryview) -> int:
     """canest's frame CRC: Profile 1A over the Data ID and payload bytes 1..N-1.
 
     ``payload`` is the whole frame (byte 0, the CRC itself, is skipped).
-    This function is on the tick path: it is unrolled over a precomputed table.
+    The per-frame paths call :func:`e2e_crc_seeded` with the Data ID's seed.
     """
-    table = _J1850
-    crc = table[data_id & 0xFF]
-    crc = table[crc ^ ((data_id >> 8) & 0xFF)]
+    return e2e_crc_seeded(e2e_seed(data_id), payload)
+
+
+def e2e_seed(data_id: int) -> int:
+    """The CRC state after the Data ID's two bytes: a per-message constant of :func:`e2e_crc`."""
+    return _J1850[_J1850[data_id & 0xFF] ^ ((data_id >> 8) & 0xFF)]
+
+
+def e2e_crc_seeded(seed: int, payload: bytes | bytearray | memoryview) -> int:
+    """:func:`e2e_crc` from the Data ID's precomputed :func:`e2e_seed` (the tick path's form).
+
+    An 8-byte frame is one expression over the table; other lengths loop.
+    """
+    t = _J1850
+    if len(payload) == 8:
+        p = payload
+        return t[t[t[t[t[t[t[seed ^ p[1]] ^ p[2]] ^ p[3]] ^ p[4]] ^ p[5]] ^ p[6]] ^ p[7]]
+    crc = seed
     for byte in payload[1:]:
-        crc = table[crc ^ byte]
+        crc = t[crc ^ byte]
     return crc
 
 

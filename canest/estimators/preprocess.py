@@ -30,6 +30,10 @@ class ObserverInputs(NamedTuple):
     fx_rear_n: float
 
 
+#: as a plain int: ``int & IntFlag`` runs enum's Python-level operator (~1 µs a tick)
+_WHEEL_TORQUE = int(InputFlag.WHEEL_TORQUE)
+
+
 def cg_speed_from_wheels_mps(
     snapshot: SensorSnapshot, vehicle: VehicleParams, road_wheel_angle_rad: float
 ) -> float:
@@ -65,7 +69,7 @@ def longitudinal_forces_n(snapshot: SensorSnapshot, vehicle: VehicleParams) -> t
     (F = (T_drive − T_brake)/r_wheel); otherwise the measured a_x is
     distributed over the axles in proportion to their static loads.
     """
-    if snapshot.valid & InputFlag.WHEEL_TORQUE and not math.isnan(snapshot.drive_torque_front_nm):
+    if snapshot.valid & _WHEEL_TORQUE and not math.isnan(snapshot.drive_torque_front_nm):
         radius = vehicle.wheel_radius_m
         front = (snapshot.drive_torque_front_nm - snapshot.brake_torque_front_nm) / radius
         rear = (snapshot.drive_torque_rear_nm - snapshot.brake_torque_rear_nm) / radius

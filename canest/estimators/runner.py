@@ -17,6 +17,9 @@ from canest.estimators.offsets import (
 from canest.estimators.preprocess import gate, observer_inputs
 from canest.vehicle import VehicleParams
 
+_new_tuple = tuple.__new__
+assert SensorSnapshot._fields[:3] == ("t_s", "yaw_rate_radps", "ay_mps2")
+
 #: after a (re)initialisation the estimate is flagged degraded this long [s]:
 #: the observer is still converging from its initial guess
 SETTLE_S = 0.3
@@ -104,9 +107,16 @@ class ObserverRunner:
         offsets = self.offsets
         raw_yaw_rate = snapshot.yaw_rate_radps
         if offsets.learned_s > 0.0:
-            snapshot = snapshot._replace(
-                yaw_rate_radps=raw_yaw_rate - offsets.yaw_rate_radps,
-                ay_mps2=snapshot.ay_mps2 - offsets.ay_mps2,
+            # snapshot._replace(yaw_rate_radps=..., ay_mps2=...) without its generic
+            # keyword machinery (a few µs a tick): the fields are t_s, yaw rate, a_y, ...
+            snapshot = _new_tuple(
+                SensorSnapshot,
+                (
+                    snapshot[0],
+                    raw_yaw_rate - offsets.yaw_rate_radps,
+                    snapshot[2] - offsets.ay_mps2,
+                    *snapshot[3:],
+                ),
             )
         inputs = observer_inputs(snapshot, self.vehicle)
         verdict = gate(snapshot, inputs.speed_mps, section.min_speed_mps)

@@ -179,9 +179,11 @@ class MessageEncoder:
         """A compiled ``encode`` for values given positionally, in the order of ``names``.
 
         ``pack(values)`` gives the same payload as ``encode(dict(zip(names, values)))``
-        (same rounding and saturation as :meth:`SignalCodec.to_raw`) with the
-        per-signal constants bound once: the tick path encodes every output
-        message with it.
+        (same rounding and saturation as :meth:`SignalCodec.to_raw`). The tick
+        path encodes every output message with it, so it is generated once as
+        straight-line code with each signal's constants in it: no loop, no
+        per-signal tuple to unpack (about half the cost of a loop over the
+        signals' constants).
         """
         codecs = [self.signals[name] for name in names]
         if any(c.is_float for c in codecs):  # IEEE signals: the general path
@@ -190,39 +192,49 @@ class MessageEncoder:
                 return self.encode(dict(zip(names, values, strict=True)))
 
             return pack_general
-        specs = tuple(
-            (c.shift, c.mask, c.offset, c.scale, c.low, c.high, c.low_raw, c.high_raw, c.big_endian)
-            for c in codecs
-        )
-        length = self.length
-        inf = math.inf
-        payload = self._payload
+        return _generate_packer(codecs, self.length, self._payload)
 
-        def pack(values: Sequence[float]) -> bytearray:
-            le = 0
-            be = 0
-            for value, (shift, mask, offset, scale, low, high, low_raw, high_raw, big) in zip(
-                values, specs, strict=True
-            ):
-                if value != value:  # NaN encodes as 0
-                    continue
-                if value < low:
-                    value = low
-                elif value > high:
-                    value = high
-                if value == inf or value == -inf:
-                    continue
-                raw = round((value - offset) / scale)
-                if raw < low_raw:
-                    raw = low_raw
-                elif raw > high_raw:
-                    raw = high_raw
-                if big:
-                    be |= (raw & mask) << shift
-                else:
-                    le |= (raw & mask) << shift
-            if be:
-                return payload(le, be)
-            return bytearray(le.to_bytes(length, "little"))
 
-        return pack
+def _generate_packer(codecs: Sequence[SignalCodec], length: int,
+                     payload: Callable[[int, int], bytearray]) -> Callable[[Sequence[float]], bytearray]:  # fmt: skip
+    """Straight-line source for the signals' :meth:`SignalCodec.to_raw` + insert, compiled.
+
+    Every constant enters the source through ``repr`` (exact for ints and
+    finite floats); a limit the DBC does not give (±inf) drops its clamp and
+    leaves the infinity test that makes an infinite value encode as 0.
+    """
+    args = ", ".join(f"v{i}" for i in range(len(codecs)))
+    lines = ["def pack(values):", f"    {args}, = values", "    le = 0", "    be = 0"]
+    big_any = False
+    for i, c in enumerate(codecs):
+        v = f"v{i}"
+        target = "be" if c.big_endian else "le"
+        big_any |= c.big_endian
+        body = []
+        if c.low != -math.inf:
+            body.append(f"if {v} < {c.low!r}: {v} = {c.low!r}")
+        if c.high != math.inf:
+            body.append(
+                f"{'elif' if c.low != -math.inf else 'if'} {v} > {c.high!r}: {v} = {c.high!r}"
+            )
+        finite = c.low != -math.inf and c.high != math.inf
+        raw = [
+            f"raw = round(({v} - {c.offset!r}) / {c.scale!r})",
+            f"if raw < {c.low_raw!r}: raw = {c.low_raw!r}",
+            f"elif raw > {c.high_raw!r}: raw = {c.high_raw!r}",
+            f"{target} |= (raw & {c.mask!r}) << {c.shift!r}",
+        ]
+        if finite:  # clamped to finite limits: the value is finite here
+            body += raw
+        else:
+            body.append(f"if {v} != INF and {v} != -INF:")
+            body += ["    " + line for line in raw]
+        lines.append(f"    if {v} == {v}:  # NaN encodes as 0")
+        lines += ["        " + line for line in body]
+    if big_any:
+        lines.append("    return payload(le, be)")
+    else:
+        lines.append(f"    return bytearray(le.to_bytes({length!r}, 'little'))")
+    namespace: dict[str, object] = {"INF": math.inf, "payload": payload, "round": round}
+    exec(compile("\n".join(lines) + "\n", "<canest packer>", "exec"), namespace)
+    return namespace["pack"]  # type: ignore[return-value]

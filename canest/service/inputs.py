@@ -39,6 +39,7 @@ from canest.service.validation import E2ECheck, FrameVerdict, WheelPlausibility
 
 NAN = math.nan
 NEVER = -math.inf
+_new_tuple = tuple.__new__
 
 _INDEX = {q.name: i for i, q in enumerate(QUANTITIES)}
 _WHEEL_INDEX = tuple(_INDEX[n] for n in WHEEL_QUANTITIES)
@@ -70,6 +71,7 @@ _TORQUE_INDEX = tuple(
     _INDEX[n]
     for n in ("drive_torque_front", "drive_torque_rear", "brake_torque_front", "brake_torque_rear")
 )
+_T0, _T1, _T2, _T3 = _TORQUE_INDEX
 _REVERSING = _INDEX["reversing"]
 
 
@@ -359,14 +361,9 @@ class InputStore:
             elif not (optional and state == _MISSING):
                 faults |= fault
         # wheel speeds against each other (only when there is something to compare)
-        w = _WHEEL_INDEX
-        wheel_ok = [
-            states[w[0]] == _OK,
-            states[w[1]] == _OK,
-            states[w[2]] == _OK,
-            states[w[3]] == _OK,
-        ]
-        implausible = self._plausibility.check([out[i] for i in w], wheel_ok, t_s)
+        w0, w1, w2, w3 = w = _WHEEL_INDEX
+        wheel_ok = [states[w0] == _OK, states[w1] == _OK, states[w2] == _OK, states[w3] == _OK]
+        implausible = self._plausibility.check([out[w0], out[w1], out[w2], out[w3]], wheel_ok, t_s)
         if implausible[0] or implausible[1] or implausible[2] or implausible[3]:
             faults |= _F_PLAUSIBILITY | _F_WHEEL_SPEED
             for k, i in enumerate(w):
@@ -378,19 +375,23 @@ class InputStore:
         if (
             self._torque_configured
             and valid & _TORQUE_FLAG
-            and not all(states[i] == _OK for i in _TORQUE_INDEX)
-        ):
+            and not (
+                states[_T0] == _OK and states[_T1] == _OK and states[_T2] == _OK
+                and states[_T3] == _OK
+            )
+        ):  # fmt: skip
             valid &= ~_TORQUE_FLAG
         start = self._start_t
         ages = []
         for last, timeout, optional in zip(
             self._msg_last, self._msg_timeout, self._msg_optional, strict=True
         ):
-            ages.append(t_s - last)
+            age = t_s - last
+            ages.append(age)
             if last == NEVER:
                 if not optional and t_s - start > timeout:
                     faults |= _F_TIMEOUT
-            elif t_s - last > timeout:
+            elif age > timeout:
                 faults |= _F_TIMEOUT
         if not self._seen_required:
             ever = self._ever_valid
@@ -399,24 +400,30 @@ class InputStore:
                     ever[i] = True
             self._seen_required = all(ever[i] for i in self._required_list)
         reversing = self._reversing_configured and out[_REVERSING] == 1.0
-        snapshot = SensorSnapshot(
-            t_s,
-            out[0],
-            out[1],
-            out[2],
-            out[3],
-            out[4],
-            out[5],
-            out[6],
-            out[7],
-            out[9],
-            out[10],
-            out[11],
-            out[12],
-            reversing,
-            valid,
+        # tuple.__new__ directly: the NamedTuple's own __new__ is one more Python call per tick
+        snapshot = _new_tuple(
+            SensorSnapshot,
+            (
+                t_s,
+                out[0],
+                out[1],
+                out[2],
+                out[3],
+                out[4],
+                out[5],
+                out[6],
+                out[7],
+                out[9],
+                out[10],
+                out[11],
+                out[12],
+                reversing,
+                valid,
+            ),
         )
-        return TickInputs(snapshot, faults, tuple(states), tuple(ages), self._seen_required)
+        return _new_tuple(
+            TickInputs, (snapshot, faults, tuple(states), tuple(ages), self._seen_required)
+        )
 
     @property
     def message_names(self) -> tuple[str, ...]:

@@ -25,7 +25,7 @@ import can
 import cantools.database
 
 from canest.can.database import canest_database
-from canest.can.e2e import COUNTER_MODULO, e2e_crc
+from canest.can.e2e import COUNTER_MODULO, e2e_crc_seeded, e2e_seed
 from canest.config import OutputMessage, OutputsSection
 from canest.errors import ConfigError
 from canest.estimators.base import Estimate
@@ -72,8 +72,7 @@ class StatusFields:
     jitter_max_us: float
 
 
-def _finite(x: float) -> bool:
-    return x == x and x not in (math.inf, -math.inf)
+_finite = math.isfinite
 
 
 def plan_outputs(
@@ -172,9 +171,19 @@ class OutputEncoder:
             "tire_state": (self._tire_state, TIRE_STATE_SIGNALS),
             "status": (self._status, STATUS_SIGNALS),
         }
-        #: per plan: (index, plan, builder, packer), compiled once
+        #: per plan: (index, period, ID, extended, is status, builder, packer, CRC seed),
+        #: compiled once
         self._compiled = [
-            (i, plan, builders[plan.key][0], plan.encoder.packer(builders[plan.key][1]))
+            (
+                i,
+                plan.period_ticks,
+                plan.frame_id,
+                plan.extended,
+                plan.key == "status",
+                builders[plan.key][0],
+                plan.encoder.packer(builders[plan.key][1]),
+                e2e_seed(plan.frame_id),
+            )
             for i, plan in enumerate(plans)
         ]
 
@@ -187,60 +196,77 @@ class OutputEncoder:
         """The frames due at ``tick``; ``status`` must be given on status ticks."""
         out = []
         counters = self._counters
-        for i, plan, build, pack in self._compiled:
-            if tick % plan.period_ticks:
+        channel = self._channel
+        message = can.Message
+        crc = e2e_crc_seeded
+        for i, period, frame_id, extended, is_status, build, pack, seed in self._compiled:
+            if tick % period:
                 continue
-            if status is None and plan.key == "status":
+            if is_status and status is None:
                 raise ValueError("status fields are needed on a status tick")
             data = pack(build(estimate, status))
             counter = counters[i]
             counters[i] = (counter + 1) % COUNTER_MODULO
             data[1] = (data[1] & 0xF0) | counter
-            data[0] = e2e_crc(plan.frame_id, data)
-            out.append(
-                can.Message(
-                    timestamp=t_s,
-                    arbitration_id=plan.frame_id,
-                    is_extended_id=plan.extended,
-                    data=data,
-                    dlc=len(data),
-                    is_rx=False,
-                    channel=self._channel,
-                )
-            )
+            data[0] = crc(seed, data)
+            # positional: timestamp, arbitration_id, is_extended_id, is_remote_frame,
+            # is_error_frame, channel, dlc, data, is_fd, is_rx
+            out.append(message(t_s, frame_id, extended, False, False, channel, len(data), data,
+                               False, False))  # fmt: skip
         return out
 
     # -- per-message values (physical units of the DBC, in the order of *_SIGNALS) ---------
     @staticmethod
     def _sideslip(e: Estimate, status: StatusFields | None) -> tuple[float, ...]:
-        valid = bool(e.sideslip_valid) and _finite(e.sideslip_rad)
-        confidence = e.confidence if _finite(e.confidence) else 0.0
+        beta = e.sideslip_rad
+        valid = bool(e.sideslip_valid) and _finite(beta)
+        confidence = e.confidence
+        if not _finite(confidence):
+            confidence = 0.0
+        speed = e.speed_mps
+        if valid:
+            return (
+                1.0,
+                1.0 if e.degraded else 0.0,
+                beta * RAD_TO_DEG,
+                100.0 * min(max(confidence, 0.0), 1.0),
+                speed * MPS_TO_KMH if _finite(speed) else NAN,
+                e.sideslip_rate_radps * RAD_TO_DEG,
+            )
         return (
-            1.0 if valid else 0.0,
+            0.0,
             1.0 if e.degraded else 0.0,
-            e.sideslip_rad * RAD_TO_DEG if valid else NAN,
+            NAN,
             100.0 * min(max(confidence, 0.0), 1.0),
-            e.speed_mps * MPS_TO_KMH if _finite(e.speed_mps) else NAN,
-            e.sideslip_rate_radps * RAD_TO_DEG if valid else NAN,
+            speed * MPS_TO_KMH if _finite(speed) else NAN,
+            NAN,
         )
 
     @staticmethod
     def _tire_forces(e: Estimate, status: StatusFields | None) -> tuple[float, ...]:
-        forces = (e.fy_fl_n, e.fy_fr_n, e.fy_rl_n, e.fy_rr_n)
-        if bool(e.sideslip_valid) and all(_finite(f) for f in forces):
-            return (1.0, *forces)
+        fl, fr, rl, rr = e.fy_fl_n, e.fy_fr_n, e.fy_rl_n, e.fy_rr_n
+        if e.sideslip_valid and _finite(fl) and _finite(fr) and _finite(rl) and _finite(rr):
+            return (1.0, fl, fr, rl, rr)
         return (0.0, NAN, NAN, NAN, NAN)
 
     def _tire_state(self, e: Estimate, status: StatusFields | None) -> tuple[float, ...]:
-        values = (e.c_front_npr, e.c_rear_npr, e.alpha_front_rad, e.alpha_rear_rad)
-        if bool(e.sideslip_valid) and all(_finite(v) for v in values):
+        c_front, c_rear, alpha_front, alpha_rear = (
+            e.c_front_npr, e.c_rear_npr, e.alpha_front_rad, e.alpha_rear_rad
+        )  # fmt: skip
+        if (
+            e.sideslip_valid
+            and _finite(c_front)
+            and _finite(c_rear)
+            and _finite(alpha_front)
+            and _finite(alpha_rear)
+        ):
             return (
                 1.0,
                 self._adapted,
-                e.c_front_npr,
-                e.c_rear_npr,
-                e.alpha_front_rad * RAD_TO_DEG,
-                e.alpha_rear_rad * RAD_TO_DEG,
+                c_front,
+                c_rear,
+                alpha_front * RAD_TO_DEG,
+                alpha_rear * RAD_TO_DEG,
             )
         return (0.0, self._adapted, NAN, NAN, NAN, NAN)
 

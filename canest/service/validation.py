@@ -39,7 +39,7 @@ from enum import IntEnum
 from typing import Protocol
 
 from canest.can.checksums import VW_MQB_DATA_IDS, toyota_checksum, vw_mqb_crc
-from canest.can.e2e import CounterChecker, E2EStatus, e2e_crc
+from canest.can.e2e import CounterChecker, E2EStatus, e2e_crc_seeded, e2e_seed
 from canest.service.codec import SignalCodec
 
 
@@ -92,14 +92,15 @@ class NoE2E:
 class CanestE2E:
     """canest's CRC-8 + alive counter (:mod:`canest.can.e2e`), Data ID = CAN ID."""
 
-    __slots__ = ("counter", "data_id")
+    __slots__ = ("_seed", "counter", "data_id")
 
     def __init__(self, data_id: int, max_delta: int) -> None:
         self.data_id = data_id
+        self._seed = e2e_seed(data_id)
         self.counter = CounterChecker(max_delta=max_delta)
 
     def check(self, data: bytes | bytearray, payload_le: int, payload_be: int) -> FrameVerdict:
-        if len(data) < 2 or e2e_crc(self.data_id, data) != data[0]:
+        if len(data) < 2 or e2e_crc_seeded(self._seed, data) != data[0]:
             return FrameVerdict.WRONG_CRC
         return _FROM_E2E[self.counter.check(data[1] & 0x0F)]
 
@@ -332,22 +333,26 @@ class WheelPlausibility:
 
     def check(self, speeds_mps: list[float], valid: list[bool], t_s: float) -> list[bool]:
         """Per wheel: True when implausible at time ``t_s``."""
-        values = sorted(v for v, ok in zip(speeds_mps, valid, strict=True) if ok)
-        result = [False, False, False, False]
         since = self._since
-        if len(values) < 3:
-            since[:] = [None, None, None, None]
-            return result
-        n = len(values)
-        median = values[n // 2] if n % 2 else 0.5 * (values[n // 2 - 1] + values[n // 2])
+        if valid[0] and valid[1] and valid[2] and valid[3]:  # the usual case, every tick
+            _, second, third, _ = sorted(speeds_mps)
+            median = 0.5 * (second + third)
+        else:
+            values = sorted(v for v, ok in zip(speeds_mps, valid, strict=True) if ok)
+            n = len(values)
+            if n < 3:
+                since[:] = [None, None, None, None]
+                return [False, False, False, False]
+            median = values[n // 2] if n % 2 else 0.5 * (values[n // 2 - 1] + values[n // 2])
         limit = self.tolerance_mps + self.tolerance_rel * abs(median)
+        result = [False, False, False, False]
         for i in range(4):
             if valid[i] and abs(speeds_mps[i] - median) > limit:
                 start = since[i]
                 if start is None:
                     since[i] = start = t_s
                 result[i] = t_s - start >= self.debounce_s
-            else:
+            elif since[i] is not None:
                 since[i] = None
         return result
 
