@@ -166,6 +166,13 @@ def run(rate_hz: float, seconds: float, estimator: str, player: str,
     for name, key in STAGES:
         values = [float(d[key]) for d in warm]
         row[name] = (statistics_median(values), pct(values, 0.99), max(values, default=math.nan))
+    period_us = 1e6 / rate_hz
+    # the ticks that missed: skipped before them, or the previous tick overran its period
+    row["misses_at"] = [
+        (d["t_s"], d["missed"], d["lateness_us"], d["compute_us_prev"])
+        for d in diag
+        if d["missed"] or d["compute_us_prev"] > period_us
+    ]
     return row
 
 
@@ -175,7 +182,7 @@ def statistics_median(values: list[float]) -> float:
     return statistics.median(values) if values else math.nan
 
 
-def print_row(row: dict[str, object]) -> None:
+def print_row(row: dict[str, object], show_misses: bool = False) -> None:
     print(
         f"\n{row['rate_hz']:g} Hz, {row['seconds']:g} s, {row['estimator']}, player {row['player']}"
         f"{', ' + str(row['realtime']) if row['realtime'] else ''}: "
@@ -187,6 +194,12 @@ def print_row(row: dict[str, object]) -> None:
     for name, _key in STAGES:
         median, p99, worst = row[name]  # type: ignore[misc]
         print(f"  {name:<16} {median:>10.1f} {p99:>10.1f} {worst:>10.1f}")
+    if show_misses:
+        for t_s, missed, lateness_us, compute_prev_us in row["misses_at"]:  # type: ignore[attr-defined]
+            print(
+                f"  miss at {t_s:.3f} (wall clock): {missed} ticks skipped, started "
+                f"{lateness_us / 1000:.1f} ms late, previous tick's work {compute_prev_us / 1000:.1f} ms"
+            )
 
 
 def main() -> int:
@@ -202,6 +215,9 @@ def main() -> int:
         "several: alternated --repeat times in one process, for same-run ratios)",
     )
     parser.add_argument("--repeat", type=int, default=1)
+    parser.add_argument("--misses", action="store_true",
+                        help="list the wall-clock times of the deadline misses (to compare with "
+                        "bench_sleep_baseline.py --stalls run at the same time)")  # fmt: skip
     parser.add_argument("--json", type=Path, help="also write the rows as JSON")
     args = parser.parse_args()
     rows = []
@@ -210,7 +226,7 @@ def main() -> int:
             for realtime in args.realtime or [""]:
                 row = run(rate, args.seconds, args.estimator, args.player,
                           realtime.replace(";", "\n"))  # fmt: skip
-                print_row(row)
+                print_row(row, args.misses)
                 rows.append(row)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))

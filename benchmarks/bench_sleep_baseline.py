@@ -29,7 +29,11 @@ from canest.service.daemon import _prctl
 PR_SET_TIMERSLACK = 29
 
 
-def measure(rate_hz: float, seconds: float, spin_ns: int) -> list[float]:
+def measure(
+    rate_hz: float, seconds: float, spin_ns: int, stalls: list[tuple[float, float]] | None = None
+) -> list[float]:
+    """Lateness of each tick [µs]; ticks late by a period or more go into ``stalls``
+    as (wall-clock time [s], lateness [ms])."""
     period = round(1e9 / rate_hz)
     clock = time.monotonic_ns
     start = clock() + period
@@ -42,7 +46,10 @@ def measure(rate_hz: float, seconds: float, spin_ns: int) -> list[float]:
             time.sleep((remaining - spin_ns) / 1e9)
         while clock() < deadline:
             pass
-        late.append((clock() - deadline) / 1000.0)
+        lateness_ns = clock() - deadline
+        late.append(lateness_ns / 1000.0)
+        if stalls is not None and lateness_ns >= period:
+            stalls.append((time.time(), lateness_ns / 1e6))
     return late
 
 
@@ -67,6 +74,9 @@ def main() -> int:
     parser.add_argument("--variant", choices=sorted(VARIANTS), action="append",
                         help="run only these variants (default: all three)")  # fmt: skip
     parser.add_argument("--scheduler", choices=("other", "fifo"), default="other")
+    parser.add_argument("--stalls", action="store_true",
+                        help="list the wall-clock times of the ticks late by a period or more "
+                        "(to compare with a service run at the same time)")  # fmt: skip
     args = parser.parse_args()
     if args.scheduler == "fifo":
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
@@ -77,7 +87,8 @@ def main() -> int:
         name, slack_ns, spin_ns = VARIANTS[key]
         _prctl(PR_SET_TIMERSLACK, slack_ns)
         steal0 = steal_s()
-        late = sorted(measure(args.rate, args.seconds, spin_ns))
+        stalls: list[tuple[float, float]] = []
+        late = sorted(measure(args.rate, args.seconds, spin_ns, stalls))
         stolen = steal_s() - steal0
         p99 = late[int(0.99 * (len(late) - 1))]
         misses = sum(1 for x in late if x >= period_us)
@@ -85,6 +96,9 @@ def main() -> int:
             f"{name:<28} {statistics.median(late):>8.1f} {p99:>8.1f} {late[-1]:>8.1f} {misses:>11}"
             f" {stolen:>8.2f}"
         )
+        if args.stalls:
+            for t, ms in stalls:
+                print(f"  late tick at {t:.3f} (wall clock): {ms:.1f} ms")
     return 0
 
 

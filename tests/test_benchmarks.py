@@ -61,3 +61,12 @@ def test_flood_benchmark_over_udp_multicast() -> None:
     assert "4,505 frames/s without stuff bits" in out
     row = next(line for line in out.splitlines() if line.startswith("relevant"))
     assert row.split()[1] == "500"
+
+
+def test_sleep_baseline_benchmark() -> None:
+    out = bench("benchmarks/bench_sleep_baseline.py", "--rate", "200", "--seconds", "0.5",
+                "--variant", "poll", "--stalls")  # fmt: skip
+    assert "200 Hz, 0.5 s each, scheduler other" in out
+    row = next(line for line in out.splitlines() if line.startswith("sleep + poll last 200 us"))
+    median, p99, worst, late, steal = (float(x) for x in row.split()[-5:])
+    assert 0.0 <= median <= p99 <= worst and late >= 0 and steal >= 0.0

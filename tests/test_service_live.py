@@ -281,3 +281,35 @@ def test_the_spin_before_a_deadline_is_at_most_a_quarter_period(
         plan, make_engine(plan), make_link(plan, BusSpec("virtual", channel())), None
     )
     assert service._spin_ns == expected_ns
+
+
+# -- cache warming before a tick ---------------------------------------------------------------
+@pytest.mark.parametrize(("settings", "expected"), [("", True), ("warm_up = false", False),
+                         ("spin_us = 0", False)])  # fmt: skip
+def test_the_warm_up_runs_only_in_a_polling_window(settings: str, expected: bool) -> None:
+    plan = plan_service(parse_config(f"{TEST_CONFIG}\n[realtime]\n{settings}\n"))
+    service = LiveService(
+        plan, make_engine(plan), make_link(plan, BusSpec("virtual", channel())), None
+    )
+    assert service._warm_up is expected
+
+
+def test_the_loop_warms_up_once_before_each_tick() -> None:
+    ch = channel()
+    service = make_service(ch)
+    calls: list[int] = []
+    real = service.engine.warm_up
+
+    def counting() -> None:
+        calls.append(service.stats.ticks)
+        real()
+
+    service.engine.warm_up = counting  # type: ignore[method-assign]
+    try:
+        stats = service.run(max_ticks=20)
+    finally:
+        service.close()
+    # at most once per wait for a deadline (calls[k] = ticks done before that wait); a wait
+    # that overslept into the deadline (a loaded machine) skips it: there is no time left
+    assert calls == sorted(set(calls)) and all(0 <= c < stats.ticks for c in calls)
+    assert len(calls) >= stats.ticks // 2

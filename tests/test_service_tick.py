@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import math
 
-from service_helpers import TEST_CONFIG, Drive, InputFrames
+from service_helpers import TEST_CONFIG, Drive, InputFrames, drive_log
 
 from canest.config import parse_config
 from canest.estimators.base import Estimate, SensorSnapshot
+from canest.service.offline import OfflineRunner
 from canest.service.runtime import make_engine, plan_service
 from canest.service.status import Fault, Mode
-from canest.service.tick import TickEngine
+from canest.service.tick import TickEngine, TickOutput
 
 
 def engine(text: str = TEST_CONFIG) -> TickEngine:
@@ -84,3 +85,45 @@ def test_dt_covers_skipped_ticks() -> None:
     eng, frames = engine(), InputFrames()
     run_ticks(eng, frames, 0, 3)
     assert eng.step(5, 100.05).dt_s == 0.01 * 3
+
+
+def test_warming_up_before_every_tick_changes_nothing() -> None:
+    """TickEngine.warm_up repeats pure computations only: estimates, frames, counters identical.
+
+    (The status frame's load and jitter fields are wall-clock measurements: of
+    it, the CRC-protected counter nibble and the mode are compared.)
+    """
+    plan = plan_service(parse_config(TEST_CONFIG))
+    frames = drive_log(3.0)
+    results = []
+    for warm in (False, True):
+        engine = make_engine(plan)
+        outputs: list[object] = []
+
+        def on_tick(out: TickOutput, engine: TickEngine = engine, warm: bool = warm,
+                    outputs: list[object] = outputs) -> None:  # fmt: skip
+            data = [
+                (f.arbitration_id, f.data[1] & 0x0F, f.data[2])
+                if f.arbitration_id == 0x3A3
+                else (f.arbitration_id, bytes(f.data))
+                for f in out.frames
+            ]
+            outputs.append((tuple(out.estimate), data, out.faults, out.mode))
+            if warm:
+                engine.warm_up()  # between this tick and the next, as the live loop does
+
+        OfflineRunner(plan, engine, None).run_frames(frames, on_tick=on_tick)
+        results.append(repr(outputs))
+    assert results[0] == results[1]
+    assert len(results[0]) > 10_000 and results[0].count("True, False") > 250  # valid ticks
+
+
+def test_a_warm_up_that_fails_is_left_to_the_tick() -> None:
+    plan = plan_service(parse_config(TEST_CONFIG))
+    engine = make_engine(plan)
+
+    def broken() -> None:
+        raise ZeroDivisionError("estimator bug")
+
+    engine.estimator.warm_up = broken  # type: ignore[method-assign]
+    engine.warm_up()  # does not raise: the tick reports estimator errors

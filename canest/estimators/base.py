@@ -104,3 +104,7 @@ class Estimator(Protocol):
     def reset(self) -> None:
         """Forget the state; the next update re-initialises from the inputs."""
         ...
+
+    def warm_up(self) -> None:
+        """Repeat the last step's computation without changing anything (cache warming)."""
+        ...

@@ -14,7 +14,7 @@ from canest.estimators.offsets import (
     learn_offsets,
     learn_yaw_offset_at_standstill,
 )
-from canest.estimators.preprocess import gate, observer_inputs
+from canest.estimators.preprocess import ObserverInputs, gate, observer_inputs
 from canest.vehicle import VehicleParams
 
 _new_tuple = tuple.__new__
@@ -97,10 +97,24 @@ class ObserverRunner:
         #: learned sensor offsets; kept across observer resets (they belong to the sensors)
         self.offsets = Offsets()
         self._roll_factor = 1.0 + math.radians(vehicle.roll_gradient_deg_per_g)
+        #: the arguments of the last core step, for warm_up()
+        self._last_step: tuple[Any, ObserverInputs, Any, float] | None = None
 
     def reset(self) -> None:
         self.state = None
         self._held_s = 0.0
+
+    def warm_up(self) -> None:
+        """Run the functional core's step once more on the last step's arguments, discarded.
+
+        ``step`` is pure (state, inputs and params are immutable tuples), so
+        this changes nothing; it only brings the step's code and data into the
+        CPU caches just before the next tick needs them (see
+        :meth:`canest.service.tick.TickEngine.warm_up`).
+        """
+        last = self._last_step
+        if last is not None and self.state is not None:
+            self._core.step(*last)
 
     def update(self, snapshot: SensorSnapshot, dt_s: float) -> Estimate:
         section = self.section
@@ -157,6 +171,7 @@ class ObserverRunner:
         if fresh:
             self.state = core.initial_state(inputs, self.params)
             self._settle_left_s = SETTLE_S
+        self._last_step = (self.state, inputs, self.params, dt_s)
         state, estimate = core.step(self.state, inputs, self.params, dt_s)
         beta = estimate.sideslip_rad
         if (

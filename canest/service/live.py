@@ -170,6 +170,7 @@ class LiveService:
         # poll at most the last quarter of a period
         self._spin_ns = min(round(realtime.spin_us * 1000), round(engine.load_period_s * 1e9 / 4))
         self._gc = GcBetweenTicks() if realtime.gc_between_ticks else None
+        self._warm_up = realtime.warm_up and self._spin_ns > 0
         self._pending_faults = 0
         self._tx_failed = False
         self._rx_since_tick = 0
@@ -217,10 +218,15 @@ class LiveService:
         perf = time.perf_counter_ns
         engine, logger = self.engine, self.logger
         spin_ns = self._spin_ns
+        warm = self._warm_up
         while True:
             remaining = deadline_ns - clock()
             if remaining <= 0:
                 return
+            if warm and remaining <= spin_ns:
+                warm = False  # once per tick, when the polling starts (TickEngine.warm_up)
+                engine.warm_up()
+                continue
             bus = self.link.bus
             if bus is None:
                 if self.link.due():

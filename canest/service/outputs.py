@@ -215,6 +215,12 @@ class OutputEncoder:
                                False, False))  # fmt: skip
         return out
 
+    def warm_up(self, estimate: Estimate) -> None:
+        """Build and pack every non-status message for ``estimate``, discarded (no counter moves)."""
+        for _i, _period, _id, _extended, is_status, build, pack, seed in self._compiled:
+            if not is_status:
+                e2e_crc_seeded(seed, pack(build(estimate, None)))
+
     # -- per-message values (physical units of the DBC, in the order of *_SIGNALS) ---------
     @staticmethod
     def _sideslip(e: Estimate, status: StatusFields | None) -> tuple[float, ...]:

@@ -107,11 +107,30 @@ class TickEngine:
         self._gated = False
         self._status_period_ticks = encoder.status_period_ticks if encoder else 10
         self._last_transient: dict[Fault, float] = {}
+        self._last_estimate: Estimate | None = None
         self.diagnostics_layout = DiagnosticsLayout.of(self)
 
     # -- between ticks ---------------------------------------------------------
     def on_frame(self, msg: can.Message) -> RxResult:
         return self.store.on_frame(msg)
+
+    def warm_up(self) -> None:
+        """Repeat the last tick's estimator step and output packing, results discarded.
+
+        The live loop calls this when it starts polling for the next tick. A
+        thread that slept most of a period finds its code and data evicted
+        from the CPU caches, and the tick pays for it: on the development VM
+        one adaptive-smo step takes ~100 µs after a 10 ms sleep against 21 µs
+        back to back (docs/performance.md). Both computations are pure (the
+        estimator's functional core, the packers), so nothing changes but the
+        caches; an error here is left for the real tick to report.
+        """
+        try:
+            self.estimator.warm_up()
+            if self.encoder is not None and self._last_estimate is not None:
+                self.encoder.warm_up(self._last_estimate)
+        except Exception:  # the tick itself will meet and report the same error
+            log.debug("warm-up failed", exc_info=True)
 
     # -- the tick --------------------------------------------------------------
     def step(self, tick: int, t_s: float, external_faults: int = 0) -> TickOutput:
@@ -141,6 +160,7 @@ class TickEngine:
             if estimate.reset and not estimate.sideslip_valid:
                 faults |= Fault.ESTIMATOR
         t2 = clock()
+        self._last_estimate = estimate
         valid = bool(estimate.sideslip_valid)
         # invalid only because of the operating condition (speed, reversing): healthy but gated
         gated = not valid and snapshot.valid & _REQUIRED == _REQUIRED and not faults & _F_ESTIMATOR
