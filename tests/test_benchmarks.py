@@ -70,3 +70,11 @@ def test_sleep_baseline_benchmark() -> None:
     row = next(line for line in out.splitlines() if line.startswith("sleep + poll last 200 us"))
     median, p99, worst, late, steal = (float(x) for x in row.split()[-5:])
     assert 0.0 <= median <= p99 <= worst and late >= 0 and steal >= 0.0
+
+
+def test_cold_caches_benchmark() -> None:
+    out = bench("benchmarks/bench_cold_caches.py", "--estimator", "kinematic", "--ticks", "80",
+                "--repeat", "1", "--drive-s", "3")  # fmt: skip
+    rows = {line[:28].strip(): float(line[28:]) for line in out.splitlines()[1:]}
+    assert set(rows) == {"back to back", "after a sleep", "after a sleep + warm-up"}
+    assert all(v > 0.0 for v in rows.values())

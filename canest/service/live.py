@@ -47,6 +47,9 @@ log = logging.getLogger(__name__)
 
 BusOpener = Callable[..., can.BusABC]
 
+#: how long before the polling window the warm-up starts [ns] (at most a quarter period)
+WARM_UP_LEAD_NS = 150_000
+
 
 class BusLink:
     """The bus, or its absence: opening, losing and reopening it with backoff."""
@@ -171,6 +174,9 @@ class LiveService:
         self._spin_ns = min(round(realtime.spin_us * 1000), round(engine.load_period_s * 1e9 / 4))
         self._gc = GcBetweenTicks() if realtime.gc_between_ticks else None
         self._warm_up = realtime.warm_up and self._spin_ns > 0
+        #: the warm-up starts this long before the deadline: ahead of the polling window,
+        #: so that even a cold warm-up (~100 µs) ends before the tick is due
+        self._warm_ns = self._spin_ns + min(WARM_UP_LEAD_NS, round(engine.load_period_s * 1e9 / 4))
         self._pending_faults = 0
         self._tx_failed = False
         self._rx_since_tick = 0
@@ -219,13 +225,16 @@ class LiveService:
         engine, logger = self.engine, self.logger
         spin_ns = self._spin_ns
         warm = self._warm_up
+        wake_ns = self._warm_ns if warm else spin_ns
         while True:
             remaining = deadline_ns - clock()
             if remaining <= 0:
                 return
-            if warm and remaining <= spin_ns:
-                warm = False  # once per tick, when the polling starts (TickEngine.warm_up)
-                engine.warm_up()
+            if warm and remaining <= wake_ns:
+                warm = False  # once per tick, just before the polling (TickEngine.warm_up)
+                wake_ns = spin_ns
+                if remaining > spin_ns // 2:  # woken too late: the tick comes first
+                    engine.warm_up()
                 continue
             bus = self.link.bus
             if bus is None:
@@ -236,7 +245,7 @@ class LiveService:
                 time.sleep(max(wait, 0.0))
                 continue
             try:
-                msg = bus.recv((remaining - spin_ns) / 1e9 if remaining > spin_ns else 0.0)
+                msg = bus.recv((remaining - wake_ns) / 1e9 if remaining > wake_ns else 0.0)
             except (can.CanError, OSError) as exc:
                 self._bus_lost(exc, "receiving")
                 continue
