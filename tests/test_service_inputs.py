@@ -147,3 +147,29 @@ def test_counter_only_scheme() -> None:
         FrameVerdict.OK_LOST,
         FrameVerdict.WRONG_SEQUENCE,
     ]
+
+
+def test_a_warm_up_snapshot_changes_no_later_snapshot() -> None:
+    """InputStore.warm_up (a dry run before a tick) keeps frame faults, debounce and start-up."""
+    runs = []
+    for warm in (False, True):
+        store, frames = fresh_store(), InputFrames()
+        d = Drive(speed_kmh=72.0)
+        t = 1.0
+        ticks = []
+        for k in range(40):
+            for msg in (frames.sas(d, t), frames.esp(d, t),
+                        frames.abs(d, t, wheels=(72.0, 72.0, 72.0, 0.0))):  # fmt: skip
+                store.on_frame(msg)
+            if k == 5:  # a frame fault between two ticks must reach the next real snapshot
+                store.on_frame(can.Message(timestamp=t, arbitration_id=0x130, data=bytes(8),
+                                           is_extended_id=False))  # fmt: skip
+            if warm:  # at another time than the tick's: its debounce start must not stick
+                store.warm_up(t + 0.009)
+            ticks.append(store.snapshot(t + 0.001))
+            t += 0.01
+        runs.append([repr(tick) for tick in ticks])
+        assert ticks[5].faults & Fault.CRC and not ticks[6].faults & Fault.CRC
+        assert ticks[-1].states[STATE["wheel_speed_rr"]] == QuantityState.IMPLAUSIBLE
+    differing = [k for k, (a, b) in enumerate(zip(*runs, strict=True)) if a != b]
+    assert not differing, f"ticks {differing[:5]} differ"

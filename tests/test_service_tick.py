@@ -108,14 +108,16 @@ def test_warming_up_before_every_tick_changes_nothing() -> None:
                 else (f.arbitration_id, bytes(f.data))
                 for f in out.frames
             ]
-            outputs.append((tuple(out.estimate), data, out.faults, out.mode))
+            outputs.append((tuple(out.estimate), data, out.faults, out.mode, out.inputs))
             if warm:
                 engine.warm_up()  # between this tick and the next, as the live loop does
 
         OfflineRunner(plan, engine, None).run_frames(frames, on_tick=on_tick)
-        results.append(repr(outputs))
-    assert results[0] == results[1]
-    assert len(results[0]) > 10_000 and results[0].count("True, False") > 250  # valid ticks
+        results.append([repr(item) for item in outputs])
+    # (compared tick by tick: a failure names the ticks instead of diffing 300 reprs)
+    differing = [k for k, (a, b) in enumerate(zip(*results, strict=True)) if a != b]
+    assert not differing, f"ticks {differing[:5]} differ"
+    assert sum("True, False" in item for item in results[0]) > 250  # valid estimates
 
 
 def test_a_warm_up_that_fails_is_left_to_the_tick() -> None:

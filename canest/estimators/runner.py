@@ -14,7 +14,7 @@ from canest.estimators.offsets import (
     learn_offsets,
     learn_yaw_offset_at_standstill,
 )
-from canest.estimators.preprocess import ObserverInputs, gate, observer_inputs
+from canest.estimators.preprocess import gate, observer_inputs
 from canest.vehicle import VehicleParams
 
 _new_tuple = tuple.__new__
@@ -97,26 +97,33 @@ class ObserverRunner:
         #: learned sensor offsets; kept across observer resets (they belong to the sensors)
         self.offsets = Offsets()
         self._roll_factor = 1.0 + math.radians(vehicle.roll_gradient_deg_per_g)
-        #: the arguments of the last core step, for warm_up()
-        self._last_step: tuple[Any, ObserverInputs, Any, float] | None = None
+        #: the arguments of the last update, for warm_up()
+        self._last_update: tuple[SensorSnapshot, float] | None = None
 
     def reset(self) -> None:
         self.state = None
         self._held_s = 0.0
 
     def warm_up(self) -> None:
-        """Run the functional core's step once more on the last step's arguments, discarded.
+        """Repeat the last ``update`` from the current state, then put everything back.
 
-        ``step`` is pure (state, inputs and params are immutable tuples), so
-        this changes nothing; it only brings the step's code and data into the
-        CPU caches just before the next tick needs them (see
+        Nothing changes (the functional core is pure and every attribute
+        ``update`` rebinds is restored); the update's code and data are in
+        the CPU caches when the next tick needs them (see
         :meth:`canest.service.tick.TickEngine.warm_up`).
         """
-        last = self._last_step
-        if last is not None and self.state is not None:
-            self._core.step(*last)
+        last = self._last_update
+        if last is None:
+            return
+        saved = (self.state, self.offsets, self._held_s, self._settle_left_s)
+        try:
+            self.update(*last)
+        finally:
+            self.state, self.offsets, self._held_s, self._settle_left_s = saved
+            self._last_update = last
 
     def update(self, snapshot: SensorSnapshot, dt_s: float) -> Estimate:
+        self._last_update = (snapshot, dt_s)
         section = self.section
         offsets = self.offsets
         raw_yaw_rate = snapshot.yaw_rate_radps
@@ -171,7 +178,6 @@ class ObserverRunner:
         if fresh:
             self.state = core.initial_state(inputs, self.params)
             self._settle_left_s = SETTLE_S
-        self._last_step = (self.state, inputs, self.params, dt_s)
         state, estimate = core.step(self.state, inputs, self.params, dt_s)
         beta = estimate.sideslip_rad
         if (

@@ -425,6 +425,19 @@ class InputStore:
             TickInputs, (snapshot, faults, tuple(states), tuple(ages), self._seen_required)
         )
 
+    def warm_up(self, t_s: float) -> None:
+        """Run :meth:`snapshot` for ``t_s`` and undo what it changed (cache warming before a
+        tick, :meth:`canest.service.tick.TickEngine.warm_up`); the frame faults gathered since
+        the last tick stay for the real snapshot."""
+        plausibility = self._plausibility
+        saved = (self._frame_faults, self._start_t, self._seen_required, self._ever_valid[:],
+                 plausibility.save())  # fmt: skip
+        try:
+            self.snapshot(t_s)
+        finally:
+            self._frame_faults, self._start_t, self._seen_required, self._ever_valid, since = saved
+            plausibility.restore(since)
+
     @property
     def message_names(self) -> tuple[str, ...]:
         return tuple(m.name for m in self.inputs.messages)

@@ -108,6 +108,7 @@ class TickEngine:
         self._status_period_ticks = encoder.status_period_ticks if encoder else 10
         self._last_transient: dict[Fault, float] = {}
         self._last_estimate: Estimate | None = None
+        self._last_t_s = 0.0
         self.diagnostics_layout = DiagnosticsLayout.of(self)
 
     # -- between ticks ---------------------------------------------------------
@@ -115,17 +116,22 @@ class TickEngine:
         return self.store.on_frame(msg)
 
     def warm_up(self) -> None:
-        """Repeat the last tick's estimator step and output packing, results discarded.
+        """A dry run of the tick's snapshot, estimator update and output packing.
 
-        The live loop calls this when it starts polling for the next tick. A
-        thread that slept most of a period finds its code and data evicted
-        from the CPU caches, and the tick pays for it: on the development VM
-        one adaptive-smo step takes ~100 µs after a 10 ms sleep against 21 µs
-        back to back (docs/performance.md). Both computations are pure (the
-        estimator's functional core, the packers), so nothing changes but the
-        caches; an error here is left for the real tick to report.
+        The live loop calls this shortly before a deadline. A thread that
+        slept most of a period finds its code and data evicted from the CPU
+        caches, and the tick pays for it: on the development VM one
+        adaptive-smo update takes 69-140 µs after a 10 ms sleep against 22 µs
+        back to back (``benchmarks/bench_cold_caches.py``). The snapshot is
+        taken for the next tick's nominal time and undone, the estimator
+        repeats its last update and restores its state, the packers are pure
+        and no counter moves: nothing changes but the caches (tested), and an
+        error here is left for the real tick to report.
         """
+        if self._last_tick is None:
+            return
         try:
+            self.store.warm_up(self._last_t_s + self.period_s)
             self.estimator.warm_up()
             if self.encoder is not None and self._last_estimate is not None:
                 self.encoder.warm_up(self._last_estimate)
@@ -140,6 +146,7 @@ class TickEngine:
         last = self._last_tick
         dt_s = self.period_s if last is None else (tick - last) * self.period_s
         self._last_tick = tick
+        self._last_t_s = t_s
         tick_inputs = self.store.snapshot(t_s)
         snapshot = tick_inputs.snapshot
         t1 = clock()

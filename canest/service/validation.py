@@ -358,3 +358,10 @@ class WheelPlausibility:
 
     def reset(self) -> None:
         self._since = [None, None, None, None]
+
+    def save(self) -> list[float | None]:
+        """The debounce state, for :meth:`restore` (a dry run of the check)."""
+        return self._since[:]
+
+    def restore(self, saved: list[float | None]) -> None:
+        self._since = saved
