@@ -78,3 +78,11 @@ def test_cold_caches_benchmark() -> None:
     rows = {line[:28].strip(): float(line[28:]) for line in out.splitlines()[1:]}
     assert set(rows) == {"back to back", "after a sleep", "after a sleep + warm-up"}
     assert all(v > 0.0 for v in rows.values())
+
+
+def test_tick_stages_benchmark() -> None:
+    out = bench("benchmarks/bench_tick_stages.py", "--estimator", "kinematic", "--repeat", "1",
+                "--drive-s", "3")  # fmt: skip
+    rows = {line[:20].strip(): float(line[20:]) for line in out.splitlines()[1:]}
+    assert set(rows) == {"decode per frame", "snapshot", "estimate", "encode", "whole step"}
+    assert 0.0 < rows["snapshot"] + rows["estimate"] + rows["encode"] <= rows["whole step"]

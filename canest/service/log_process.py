@@ -124,20 +124,6 @@ def _child(rx: Connection, tx: Connection) -> None:
         rx.close()
 
 
-def _frame(msg: Any) -> tuple[Any, ...]:
-    return (
-        msg.timestamp,
-        msg.arbitration_id,
-        msg.is_extended_id,
-        msg.dlc,
-        bytes(msg.data),
-        msg.channel,
-        msg.is_error_frame,
-        msg.is_remote_frame,
-        msg.is_fd,
-    )
-
-
 class _Duplex:
     """Two one-way connections (pipes) used as one."""
 
@@ -265,11 +251,26 @@ class LogProcess:
     # -- records ---------------------------------------------------------------------
     def rx(self, msg: Any) -> None:
         if self._raw:
-            self._add((_RX, _frame(msg)))
+            self._add_frame(_RX, msg)
 
     def tx(self, msg: Any) -> None:
         if self._raw:
-            self._add((_TX, _frame(msg)))
+            self._add_frame(_TX, msg)
+
+    def _add_frame(self, kind: int, msg: Any) -> None:
+        """A frame as a tuple of plain values (picklable) into the batch: the per-frame path
+        (about 6 frames a tick), kept to one call."""
+        if self._closed or self._conn is None:
+            self._lost += 1
+            return
+        batch = self._batch
+        batch.append(
+            (kind, (msg.timestamp, msg.arbitration_id, msg.is_extended_id, msg.dlc,
+                    bytes(msg.data), msg.channel, msg.is_error_frame, msg.is_remote_frame,
+                    msg.is_fd))
+        )  # fmt: skip
+        if len(batch) >= BATCH:
+            self._flush_batch()
 
     def tick(self, tick: int, t_s: float, snapshot: Any, estimate: Any, diagnostics: Any) -> None:
         if isinstance(diagnostics, dict):

@@ -26,6 +26,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, cast
 
 import can
 import orjson
@@ -204,9 +205,9 @@ class OfflineRunner:
         compute_ns_prev = 0
         mode_ticks: dict[str, int] = {}
         estimate = None
-        for kind, item in stream:
+        # (the items' types follow from their kind; no isinstance per item on this path)
+        for kind, item in cast(Iterator[tuple[str, Any]], stream):
             if kind == "rx":
-                assert isinstance(item, can.Message)
                 t0 = perf()
                 engine.on_frame(item)
                 if logger is not None:
@@ -218,7 +219,6 @@ class OfflineRunner:
             if kind == "cut":
                 summary.warnings.append(str(item))
                 continue
-            assert isinstance(item, RecordedTick)
             if recorded and item.rx_frames != fed:
                 summary.warnings.append(
                     f"tick {item.tick}: the log says {item.rx_frames} frames before it, found {fed} "
