@@ -215,11 +215,15 @@ class OutputEncoder:
                                False, False))  # fmt: skip
         return out
 
-    def warm_up(self, estimate: Estimate) -> None:
-        """Build and pack every non-status message for ``estimate``, discarded (no counter moves)."""
-        for _i, _period, _id, _extended, is_status, build, pack, seed in self._compiled:
-            if not is_status:
-                e2e_crc_seeded(seed, pack(build(estimate, None)))
+    def warm_up(
+        self, tick: int, estimate: Estimate, status: StatusFields | None, t_s: float
+    ) -> None:
+        """:meth:`frames` for ``tick``, discarded, the alive counters put back (a dry run)."""
+        counters = self._counters[:]
+        try:
+            self.frames(tick, estimate, status, t_s)
+        finally:
+            self._counters = counters
 
     # -- per-message values (physical units of the DBC, in the order of *_SIGNALS) ---------
     @staticmethod

@@ -109,6 +109,7 @@ class TickEngine:
         self._last_transient: dict[Fault, float] = {}
         self._last_estimate: Estimate | None = None
         self._last_t_s = 0.0
+        self._last_status: StatusFields | None = None
         self.diagnostics_layout = DiagnosticsLayout.of(self)
 
     # -- between ticks ---------------------------------------------------------
@@ -124,9 +125,10 @@ class TickEngine:
         adaptive-smo update takes 69-140 µs after a 10 ms sleep against 22 µs
         back to back (``benchmarks/bench_cold_caches.py``). The snapshot is
         taken for the next tick's nominal time and undone, the estimator
-        repeats its last update and restores its state, the packers are pure
-        and no counter moves: nothing changes but the caches (tested), and an
-        error here is left for the real tick to report.
+        repeats its last update and restores its state, the next tick's frames
+        are built for the last estimate and the alive counters put back:
+        nothing changes but the caches (tested), and an error here is left for
+        the real tick to report.
         """
         if self._last_tick is None:
             return
@@ -134,7 +136,11 @@ class TickEngine:
             self.store.warm_up(self._last_t_s + self.period_s)
             self.estimator.warm_up()
             if self.encoder is not None and self._last_estimate is not None:
-                self.encoder.warm_up(self._last_estimate)
+                # the frames due one tick on (status fields: the last ones, if any)
+                tick = self._last_tick + 1
+                status = self._last_status if tick % self._status_period_ticks == 0 else None
+                if status is not None or tick % self._status_period_ticks:
+                    self.encoder.warm_up(tick, self._last_estimate, status, self._last_t_s)
         except Exception:  # the tick itself will meet and report the same error
             log.debug("warm-up failed", exc_info=True)
 
@@ -181,7 +187,7 @@ class TickEngine:
         frames: list[can.Message] = []
         if tick % self._status_period_ticks == 0:
             latched, lateness_ns, compute_ns = latch.take()
-            status = StatusFields(
+            status = self._last_status = StatusFields(
                 mode=latch.take_mode(mode),
                 faults=latched,
                 deadline_misses=self.deadline_misses,
