@@ -444,9 +444,9 @@ class RealtimeSection:
     #: run the garbage collector's young generations after a tick's work instead of
     #: wherever an allocation triggers it (often inside a tick); false: Python's default
     gc_between_ticks: bool = True
-    #: at the start of the polling window, run the estimator's step and the output
-    #: packers once on the previous tick's data (results discarded): after a sleep the
-    #: CPU caches are cold and the tick itself pays for it; needs spin_us > 0
+    #: shortly before the polling window, a dry run of the tick path that is then
+    #: undone (snapshot, estimator update, the next frames): after a sleep the CPU
+    #: caches are cold and the tick itself pays for it; needs spin_us > 0
     warm_up: bool = True
 
     def validate(self, path: str) -> None:

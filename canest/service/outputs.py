@@ -228,28 +228,15 @@ class OutputEncoder:
     # -- per-message values (physical units of the DBC, in the order of *_SIGNALS) ---------
     @staticmethod
     def _sideslip(e: Estimate, status: StatusFields | None) -> tuple[float, ...]:
-        beta = e.sideslip_rad
-        valid = bool(e.sideslip_valid) and _finite(beta)
-        confidence = e.confidence
-        if not _finite(confidence):
-            confidence = 0.0
-        speed = e.speed_mps
-        if valid:
-            return (
-                1.0,
-                1.0 if e.degraded else 0.0,
-                beta * RAD_TO_DEG,
-                100.0 * min(max(confidence, 0.0), 1.0),
-                speed * MPS_TO_KMH if _finite(speed) else NAN,
-                e.sideslip_rate_radps * RAD_TO_DEG,
-            )
+        valid = bool(e.sideslip_valid) and _finite(e.sideslip_rad)
+        confidence = e.confidence if _finite(e.confidence) else 0.0
         return (
-            0.0,
+            1.0 if valid else 0.0,
             1.0 if e.degraded else 0.0,
-            NAN,
+            e.sideslip_rad * RAD_TO_DEG if valid else NAN,
             100.0 * min(max(confidence, 0.0), 1.0),
-            speed * MPS_TO_KMH if _finite(speed) else NAN,
-            NAN,
+            e.speed_mps * MPS_TO_KMH if _finite(e.speed_mps) else NAN,
+            e.sideslip_rate_radps * RAD_TO_DEG if valid else NAN,
         )
 
     @staticmethod

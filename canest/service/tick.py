@@ -135,12 +135,10 @@ class TickEngine:
         try:
             self.store.warm_up(self._last_t_s + self.period_s)
             self.estimator.warm_up()
-            if self.encoder is not None and self._last_estimate is not None:
-                # the frames due one tick on (status fields: the last ones, if any)
-                tick = self._last_tick + 1
-                status = self._last_status if tick % self._status_period_ticks == 0 else None
-                if status is not None or tick % self._status_period_ticks:
-                    self.encoder.warm_up(tick, self._last_estimate, status, self._last_t_s)
+            estimate, status = self._last_estimate, self._last_status
+            if self.encoder is not None and estimate is not None and status is not None:
+                # the frames due one tick on (a status frame with the last status fields)
+                self.encoder.warm_up(self._last_tick + 1, estimate, status, self._last_t_s)
         except Exception:  # the tick itself will meet and report the same error
             log.debug("warm-up failed", exc_info=True)
 
