@@ -309,7 +309,45 @@ def test_the_loop_warms_up_once_before_each_tick() -> None:
         stats = service.run(max_ticks=20)
     finally:
         service.close()
-    # at most once per wait for a deadline (calls[k] = ticks done before that wait); a wait
-    # that overslept into the deadline (a loaded machine) skips it: there is no time left
+    # at most once per wait for a deadline (calls[k] = ticks done before that wait); how
+    # many waits warm up depends on how late this machine wakes the thread (a wake-up too
+    # late skips it): the exact rule is checked on a simulated clock below
     assert calls == sorted(set(calls)) and all(0 <= c < stats.ticks for c in calls)
-    assert len(calls) >= stats.ticks // 2
+
+
+class _ClockedBus:
+    """A bus whose recv(timeout) lets a simulated clock run: the timeout plus a wake-up delay."""
+
+    def __init__(self, now: list[int], wake_late_ns: int) -> None:
+        self.now = now
+        self.wake_late_ns = wake_late_ns
+        self.timeouts: list[float] = []
+
+    def recv(self, timeout: float) -> None:
+        self.timeouts.append(timeout)
+        self.now[0] += round(timeout * 1e9) + (self.wake_late_ns if timeout else 10_000)
+
+
+@pytest.mark.parametrize(("wake_late_ns", "warmed"), [(0, 1), (60_000, 1), (300_000, 0)])
+def test_the_warm_up_comes_350_us_before_the_deadline_unless_woken_too_late(
+    wake_late_ns: int, warmed: int
+) -> None:
+    """100 Hz, spin_us = 200: the wait sleeps until 350 µs before the deadline, warms up once,
+    sleeps again until the polling window, polls to the deadline; a thread that wakes with
+    less than half the polling window left skips the warm-up."""
+    now = [1_000_000_000]
+    plan = plan_service(parse_config(TEST_CONFIG))
+    service = LiveService(plan, make_engine(plan), make_link(plan, BusSpec("virtual", channel())),
+                          None, clock_ns=lambda: now[0])  # fmt: skip
+    bus = _ClockedBus(now, wake_late_ns)
+    service.link.bus = bus  # type: ignore[assignment]
+    calls: list[int] = []
+    service.engine.warm_up = lambda: calls.append(now[0])  # type: ignore[method-assign]
+    deadline = now[0] + 10_000_000
+    service._receive_until(deadline)
+    assert now[0] >= deadline
+    assert len(calls) == warmed
+    assert bus.timeouts[0] == pytest.approx((10_000_000 - 350_000) / 1e9)
+    if warmed:
+        assert calls[0] == deadline - 350_000 + wake_late_ns
+        assert bus.timeouts[1] == pytest.approx((150_000 - wake_late_ns) / 1e9)
