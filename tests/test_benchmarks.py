@@ -171,6 +171,17 @@ def test_limit_study_runs_variants_on_both_knowledge_levels(tmp_path: Path) -> N
     assert any(tmp_path.iterdir())  # the simulation was cached
 
 
+def test_init_start_study_shows_the_wait_costs_no_accuracy() -> None:
+    """The case where a start 0.1 s late cost most (β RMSE 0.040 -> 0.120 deg under user
+    knowledge): dated back to its stretch's start, the initialisation loses nothing."""
+    out = bench("benchmarks/init_start_study.py", "--maneuver", "lane-change-105",
+                "--seed", "2", "--stretch", "0", "0.1")  # fmt: skip
+    row = out.splitlines()[-1].split()
+    assert row[:2] == ["lane-change-105", "2"]
+    at_once_rmse, dated_back_rmse = float(row[2]), float(row[5])
+    assert 0.0 < at_once_rmse and abs(dated_back_rmse - at_once_rmse) <= 0.005
+
+
 @pytest.mark.slow
 def test_batch_benchmark(tmp_path: Path) -> None:
     rows_path = tmp_path / "batch.json"

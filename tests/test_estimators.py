@@ -62,6 +62,64 @@ def test_every_registered_estimator_returns_a_complete_estimate(steady_turn):
         ), name
 
 
+@pytest.mark.parametrize("name", MODEL_BASED)
+def test_the_initialisation_is_dated_back_to_the_start_of_its_stretch(name, monkeypatch):
+    """Waiting INIT_STRETCH_S for trustworthy inputs costs no accuracy: from its first valid
+    tick on, the estimate is the one of an observer initialised at the stretch's first tick
+    (here the steering ramps from the start: the tire learner's filters and the yaw
+    acceleration's differentiator would otherwise start mid-transient)."""
+    samples = simulate(VEHICLE, ramp_and_hold(math.radians(1.0), 1.0, start_s=0.0), 25.0, 2.0)
+    dated_back = run(name, samples)
+    monkeypatch.setattr("canest.estimators.runner.INIT_STRETCH_S", 0.0)
+    at_once = run(name, samples)
+    first = next(i for i, o in enumerate(dated_back) if o.sideslip_valid)
+    assert first == 10 and at_once[0].sideslip_valid
+    for a, b in zip(dated_back[first:], at_once[first:], strict=True):
+        assert a.sideslip_rad == b.sideslip_rad, (name, a.t_s)
+        assert a.fy_rl_n == b.fy_rl_n, (name, a.t_s)
+
+
+class _CountingCore:
+    """An estimator module whose step() calls are counted."""
+
+    def __init__(self, module):
+        self._module = module
+        self.steps = 0
+
+    def __getattr__(self, attribute):
+        return getattr(self._module, attribute)
+
+    def step(self, *args):
+        self.steps += 1
+        return self._module.step(*args)
+
+
+def test_at_1_khz_the_initialisation_steps_through_a_thinned_stretch(monkeypatch):
+    """101 ticks of stretch at 1 kHz: the initialising tick costs at most CATCH_UP_MAX_STEPS
+    observer steps besides its own, and lands close to an observer that ran all along."""
+    from canest.estimators.runner import CATCH_UP_MAX_STEPS
+
+    steer = ramp_and_hold(math.radians(1.0), 1.0, start_s=0.0)
+    samples = simulate(VEHICLE, steer, 25.0, 0.5, rate_hz=1000.0)
+    estimator = create_estimator(CONFIG)
+    counting = _CountingCore(estimator._core)
+    estimator._core = counting
+    steps = []
+    outs = []
+    for s in samples:
+        before = counting.steps
+        outs.append(estimator.update(s.snapshot, 0.001))
+        steps.append(counting.steps - before)
+    first = next(i for i, o in enumerate(outs) if o.sideslip_valid)
+    assert first == 100 and outs[first].reset
+    assert steps[first] == CATCH_UP_MAX_STEPS + 1
+    assert max(steps[:first] + steps[first + 1 :]) <= 1
+    monkeypatch.setattr("canest.estimators.runner.INIT_STRETCH_S", 0.0)
+    at_once = run("adaptive-smo", samples, dt_s=0.001)
+    for a, b in zip(outs[first:], at_once[first:], strict=True):
+        assert a.sideslip_rad == pytest.approx(b.sideslip_rad, abs=math.radians(0.02)), a.t_s
+
+
 def test_unknown_estimator_names_are_errors():
     with pytest.raises(EstimationError, match="unknown estimator 'nope'"):
         create_estimator(CONFIG, "nope")

@@ -50,15 +50,24 @@ LEARNING_PAUSE_S = 2.0
 #: so garbage arriving first passes every per-signal check; the next good sample then fails
 #: the change check and restarts the stretch. Initialised from such a sample, the observer
 #: published up to 7 deg of sideslip error while it converged (benchmarks/bench_fuzz.py).
-#: It then starts from the median of the stretch's last three ticks' inputs: a corrupted
-#: a_y 3.3 m/s² off, inside every limit, on the first tick after the stretch gave 0.6 deg.
+#: The initialisation is then dated back to the stretch's start (_initialise): the observer
+#: starts from the stretch's first tick and is stepped through it, as if it had run all
+#: along; a sample that is garbage is one step among the stretch's (the observer forgets it)
+#: and a stretch is only accepted once every sample in it passed the change checks against
+#: the one before. Started at the stretch's end instead (as until 2026-12), the tire learner
+#: missed the first 0.1 s of a transient and its filters started mid-transient: under user
+#: knowledge β RMSE in the 105 km/h lane change rose 0.040 -> 0.120 deg (seed 2); so does a
+#: start from the median of the first three ticks move it (0.040 -> 0.070 deg), within the
+#: noise: the learner's outcome is that sensitive to where it starts (docs/accuracy.md).
 INIT_STRETCH_S = 0.1
 #: during that stretch a_y must agree with yaw rate x speed within this [m/s²]: a_y = v·(r + dβ/dt),
 #: and the simulator's hardest maneuver (a track lap at the limit) reaches 3.7
 INIT_AY_CONSISTENCY_MPS2 = 6.0
-#: most observer steps a resumed state is brought forward by (_catch_up): 0.1 s at 100 Hz,
-#: a few hundred µs once after a hold
+#: most observer steps a resumed state is brought forward by (_catch_up), or an initialisation
+#: is stepped through its stretch by (_initialise): 0.1 s at 100 Hz, a few hundred µs once
 CATCH_UP_MAX_STEPS = 10
+#: the stretch's ticks kept for the initialisation, at most (1 kHz: the last 0.1 s)
+_STRETCH_MAX_TICKS = 128
 
 
 def _standing_still(snapshot: SensorSnapshot) -> bool:
@@ -73,14 +82,23 @@ def _standing_still(snapshot: SensorSnapshot) -> bool:
     )
 
 
-def _median_inputs(recent: list[ObserverInputs]) -> ObserverInputs:
-    """Field by field, the median of up to three ticks' inputs (the last one's time)."""
-    if len(recent) < 3:
-        return recent[-1]
-    a, b, c = recent
-    fields = [max(min(x, y), min(max(x, y), z)) for x, y, z in zip(a, b, c, strict=True)]
-    fields[0] = c.t_s
-    return _new_tuple(ObserverInputs, fields)
+def _replay_points(
+    stretch: list[tuple[ObserverInputs, float]], max_steps: int
+) -> list[tuple[ObserverInputs, float]]:
+    """The stretch's ticks but its last, as (inputs, step [s]), thinned to at most
+    ``max_steps`` evenly spaced ones (each step then spans the ticks it stands for)."""
+    points = stretch[:-1]
+    if len(points) <= max_steps:
+        return points
+    last = len(points) - 1
+    thinned = [points[0]]
+    previous = 0
+    for j in range(1, max_steps):
+        index = round(j * last / (max_steps - 1))
+        step_s = sum(dt for _inputs, dt in points[previous + 1 : index + 1])
+        thinned.append((points[index][0], step_s))
+        previous = index
+    return thinned
 
 
 class ObserverRunner:
@@ -121,9 +139,12 @@ class ObserverRunner:
         self._roll_factor = 1.0 + math.radians(vehicle.roll_gradient_deg_per_g)
         #: the arguments of the last update, for warm_up()
         self._last_update: tuple[SensorSnapshot, float] | None = None
-        #: the observer inputs of the last three ticks of the stretch (the initialisation
-        #: starts from their median: one corrupted sample cannot move it)
-        self._recent_inputs: list[ObserverInputs] = []
+        #: the stretch's ticks (INIT_STRETCH_S) as (inputs, the tick's dt [s]), oldest first:
+        #: the initialisation starts from the first and steps through them, each with its
+        #: own dt, as an observer initialised at the first tick would have
+        self._recent_inputs: list[tuple[ObserverInputs, float]] = []
+        #: the time those ticks span [s] (the dts after the first tick's)
+        self._stretch_span_s = 0.0
         #: the observer inputs of the last step (the catch-up interpolates from them)
         self._last_inputs: ObserverInputs | None = None
         #: how long the required inputs have been valid and consistent [s] (INIT_STRETCH_S),
@@ -181,13 +202,13 @@ class ObserverRunner:
             return
         saved = (self.state, self.offsets, self._held_s, self._settle_left_s, self._learned_tire,
                  self._learning_paused_until_s, self._steady_s, self._last_inputs,
-                 self._recent_inputs[:])  # fmt: skip
+                 self._recent_inputs[:], self._stretch_span_s)  # fmt: skip
         try:
             self.update(*last)
         finally:
             (self.state, self.offsets, self._held_s, self._settle_left_s, self._learned_tire,
              self._learning_paused_until_s, self._steady_s, self._last_inputs,
-             self._recent_inputs) = saved  # fmt: skip
+             self._recent_inputs, self._stretch_span_s) = saved  # fmt: skip
             self._last_update = last
 
     def _track_steady_inputs(self, inputs: ObserverInputs, held: bool, dt_s: float) -> None:
@@ -196,15 +217,23 @@ class ObserverRunner:
         if held or not mismatch <= INIT_AY_CONSISTENCY_MPS2:  # held: a required input invalid
             self._steady_s = None
             self._recent_inputs = []
+            self._stretch_span_s = 0.0
             return
         if self._steady_s is None:
             self._steady_s = 0.0
         elif dt_s > 0.0:
             self._steady_s += dt_s
         recent = self._recent_inputs
-        recent.append(inputs)
-        if len(recent) > 3:
+        step_s = dt_s if dt_s > 0.0 else 0.0
+        span = self._stretch_span_s + step_s if recent else 0.0
+        recent.append((inputs, step_s))
+        # keep the last INIT_STRETCH_S of it: drop the oldest tick while the rest still spans it
+        while len(recent) > 2 and (
+            len(recent) > _STRETCH_MAX_TICKS or span - recent[1][1] >= INIT_STRETCH_S - 1e-9
+        ):
+            span -= recent[1][1]
             del recent[0]
+        self._stretch_span_s = span
 
     def _settling(self, snapshot: SensorSnapshot, inputs: ObserverInputs) -> Estimate:
         """No initialisation yet (INIT_STRETCH_S): invalid, flagged degraded, any old state gone."""
@@ -240,15 +269,28 @@ class ObserverRunner:
                 state, _estimate = step(state, between, params, dt_s)
         return state
 
-    def _initialise(self, inputs: ObserverInputs) -> None:
-        """A fresh observer state from the median of the stretch's last ticks."""
-        start = _median_inputs(self._recent_inputs) if self._recent_inputs else inputs
+    def _initialise(self, inputs: ObserverInputs, learning: bool) -> None:
+        """A fresh observer state, dated back to the stretch's start: from its first tick's
+        inputs, stepped through its ticks (the current, last one excepted: the caller steps
+        it). Nothing is learned on the way when ``learning`` is paused."""
+        stretch = self._recent_inputs
+        core, params = self._core, self.params
+        start = stretch[0][0] if stretch else inputs
         if self._learns_tire:
             self._drop_state()
-            self.state = self._core.initial_state(start, self.params, self._learned_tire)
+            initial = core.initial_state(start, params, self._learned_tire)
         else:
-            self.state = self._core.initial_state(start, self.params)
-        self._settle_left_s = SETTLE_S
+            initial = core.initial_state(start, params)
+        state = initial
+        replayed_s = 0.0
+        for between, step_s in _replay_points(stretch, CATCH_UP_MAX_STEPS):
+            state, _estimate = core.step(state, between, params, step_s)
+            replayed_s += step_s
+        if self._learns_tire and not learning:
+            state = state._replace(learner=initial.learner)
+        self.state = state
+        # the observer has been converging since the stretch's start
+        self._settle_left_s = max(0.0, SETTLE_S - replayed_s)
 
     def _inputs_steady(self) -> bool:
         """Whether the inputs have been valid and consistent for INIT_STRETCH_S."""
@@ -323,10 +365,10 @@ class ObserverRunner:
         if fresh and not self._inputs_steady():
             return self._settling(snapshot, inputs)
         if fresh:
-            self._initialise(inputs)
+            self._initialise(inputs, learning)
         state = self.state if fresh else self._catch_up(gap_s - dt_s, inputs, dt_s)
         state, estimate = core.step(state, inputs, self.params, dt_s)
-        if not learning and self._learns_tire and not fresh:
+        if not learning and self._learns_tire:
             state = state._replace(learner=self.state.learner)  # the tire law as it was
         beta = estimate.sideslip_rad
         if (
