@@ -87,15 +87,26 @@ def _value(v: Any) -> str:
     return repr(v)
 
 
-def _config(preset: str, knowledge: str, variant: str) -> Any:
+def _config(preset: str, knowledge: str, variant: str, seed: int, cache: Path | None) -> Any:
     from canest.config import parse_config
+    from canest.evaluation.calibration import calibrated_knowledge_toml
     from canest.evaluation.knowledge import user_knowledge_toml
 
-    base = (
-        tomllib.loads(user_knowledge_toml(preset))
-        if knowledge == "user"
-        else {"vehicle": {"preset": preset}}
-    )
+    if knowledge == "user":
+        base = tomllib.loads(user_knowledge_toml(preset))
+    elif knowledge == "calibrated":
+        # the user's configuration calibrated on the everyday drive of the same seed (as
+        # ``canest evaluate --knowledge calibrated``); the drive is cached in ``cache``
+        path = cache / f"calibrated_{preset}_{seed}.toml" if cache else None
+        if path is not None and path.exists():
+            text = path.read_text()
+        else:
+            text = calibrated_knowledge_toml(preset, seed, cache=cache)
+            if path is not None:
+                path.write_text(text)
+        base = tomllib.loads(text)
+    else:
+        base = {"vehicle": {"preset": preset}}
     return parse_config(_toml(_merge(base, tomllib.loads(variant))))
 
 
@@ -128,7 +139,7 @@ def _job(
     rows = []
     for name, toml in variants:
         names = estimators if not name else [name.split("@")[1] if "@" in name else "adaptive-smo"]
-        config = _config(preset, knowledge, toml)
+        config = _config(preset, knowledge, toml, seed, cache)
         spec = EvaluationSpec((maneuver,), tuple(names), preset, seed, config=config)
         specs = [("", spec)]
         if learn_on:
@@ -154,13 +165,15 @@ def main() -> int:
     parser.add_argument("--maneuver", action="append")
     parser.add_argument("--preset", default="bmw-320i")
     parser.add_argument("--seed", action="append", type=int)
-    parser.add_argument("--knowledge", default="user", choices=("fitted", "user"))
+    parser.add_argument("--knowledge", default="user", choices=("fitted", "user", "calibrated"))
     parser.add_argument("--variant", action="append", default=[], help="NAME=TOML ('\\n' allowed)")
     parser.add_argument("--estimator", action="append")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--cache", type=Path, default=None)
     parser.add_argument("--learn-on", default="", metavar="MANEUVER",
                         help="also start from the tire learned on this maneuver")  # fmt: skip
+    parser.add_argument("--per-seed", action="store_true",
+                        help="also print each seed's RMSE / max")  # fmt: skip
     args = parser.parse_args()
     variants = [("", "")] + [
         (name, toml.replace("\\n", "\n"))
@@ -199,6 +212,8 @@ def main() -> int:
 
             print(f"{m:<20}{label:<24}{med(3):7.3f}{top(4):7.3f}{med(5):7.3f}{top(6):7.3f}"
                   f"{med(7):6.1f}{med(8):6.1f}{med(9):7.3f}")  # fmt: skip
+            if args.per_seed:
+                print(" " * 20 + "  ".join(f"seed {r[1]}: {r[3]:.3f} / {r[4]:.3f}" for r in sel))
     return 0
 
 
