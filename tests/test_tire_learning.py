@@ -183,6 +183,64 @@ def test_the_learned_saturation_never_exceeds_the_configured_law():
     assert all(math.isfinite(x) for x in learned)
 
 
+def _bent_tire_drive(
+    params,
+    tire,
+    compliance: float,
+    bend: float,
+    peak_g: float,
+    seconds: float = 60.0,
+    freq_hz: float = 0.5,
+) -> LearnedTire:
+    """The learner (configured ``params``) on a synthetic weave whose kinematics are exact
+    (a_y/V − r = dβ/dt) and whose tires (the law of ``tire``'s k2 and saturation) slip
+    ``compliance`` times as much and bend earlier than its atan: the slip is
+    compliance·α_law·(1 + bend·x²), x the force's share of the saturation (a real tire's
+    shape below the limit, which the law's one saturation parameter cannot follow)."""
+    lf, lr, v, dt, mass = params.lf_m, params.lr_m, 25.0, 0.01, 1500.0
+    load_f, load_r = 8000.0, 7000.0
+    amp = peak_g * 9.81 / v
+
+    def world(t: float) -> tuple[float, float, float, float, float]:
+        r = amp * math.sin(2 * math.pi * freq_hz * t)
+        f_f, f_r = mass * v * r * lr / (lf + lr), mass * v * r * lf / (lf + lr)
+        slips = []
+        for force, load, k2, peak in (
+            (f_f, load_f, tire.k2_front_per_rad, tire.peak_front),
+            (f_r, load_r, tire.k2_rear_per_rad, tire.peak_rear),
+        ):
+            law, _, _ = slip_for_force(force, load, k2, compliance, peak)
+            slips.append(law * (1.0 + bend * (force / (peak * load)) ** 2))
+        beta = lr * r / v - slips[1]
+        return r, beta, slips[0] + beta + lf * r / v, f_f, f_r
+
+    state = initial_learner_state(params, 0.0)
+    for k in range(int(seconds / dt)):
+        r, beta, delta, f_f, f_r = world(k * dt)
+        beta_next = world((k + 1) * dt)[1]
+        ay = v * (r + (beta_next - beta) / dt)
+        sig = LearningSignals(v, r, ay, delta, f_f, f_r, load_f, load_r)
+        state = learn_step(state, sig, params, dt)
+    return learned_tire(state)
+
+
+def test_the_saturation_is_not_learned_where_it_is_not_observable():
+    """Below about a third of the saturation a change of P within its prior moves the slip
+    less than the relations' modelling error: a tire half again as compliant as the law and
+    bending earlier than it (7 % more slip at 0.35 g) is learned as a compliance, and the
+    first swings' large innovations are not read as a lower saturation (docs/accuracy.md,
+    "The tire learner's prediction"; the learner before moved P to 1.556)."""
+    params = make_learner_params(
+        1.3, 1.5, 25.0, 20.0, math.pi / 2, math.pi / 2, (0.3, 0.3), (0.5, 0.5), 0.0, 0.0
+    )
+    learned = _bent_tire_drive(params, params, compliance=1.5, bend=1.5, peak_g=0.35)
+    assert learned.peak_ratio_front == math.pi / 2 and learned.peak_ratio_rear == math.pi / 2
+    assert learned.peak_ratio_rear_std == pytest.approx(0.5 * math.pi / 2)  # nothing learned
+    # the secant compliance of the bent tire over the weave: 1.5·(1 + 1.5·x²), x ≲ 0.22
+    assert learned.stiffness_scale_rear == pytest.approx(1.0 / 1.55, rel=0.05)
+    assert learned.stiffness_scale_front == pytest.approx(1.0 / 1.55, rel=0.05)
+
+
 def test_learning_off_is_the_configured_law():
     config = parse_config("[estimator.adaptive]\nlearn_tire = false\n")
     estimator = create_estimator(config)

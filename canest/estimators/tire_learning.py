@@ -54,6 +54,26 @@ How observability is decided, and how the learning stays honest:
   reversal that is most of the mismatch), and is multiplied by the number of samples per independent one at the
   low-pass bandwidth (consecutive samples of a filtered signal are not
   independent news).
+* The kinematic relations are linear in s: their prediction is the *current*
+  s times the band-passed law slip bp(α_law), and everything judged against
+  it (the excitation gate, the dead zones, the relative and timing errors)
+  and the saturation's regressor (s·bp(∂α_law/∂P)) are scaled by it too.
+  Band-passing the model slip s·α_law instead would keep the s of the last
+  second in the filter's memory: after a fast change the learner sees the same
+  innovation again and runs on (the calibrated slalom-80, ``docs/calibration.md``),
+  and each update of s leaves a transient Δs·α_law in the band-passed signal
+  that, in quasi-steady cornering, passes the gate as if it were excitation
+  (``docs/accuracy.md``, "The tire learner's prediction"). The understeer
+  relation keeps its band-passed model slip (made consistent too it learned
+  slower in the first swing, measured).
+* The saturation is adapted by a relation only where it is observable in it: where
+  a change of P by its prior deviation moves the relation's slip by more than
+  the relation's relative modelling error (:data:`RELATIVE_ERROR`,
+  :data:`UNDERSTEER_RELATIVE_ERROR`). Below (for canest's law, an axle using less
+  than about a third of its saturation: below ~0.5 g with the user's π/2 law)
+  the law's *shape* error (a real tire bends earlier than the atan) looks like a
+  lower saturation, and learned as one the drive's evidence accumulates into a P
+  that is wrong at the limit; s still learns there.
 * Dead zones (robust adaptive control, e.g. Ioannou & Sun, *Robust Adaptive
   Control*, 1996, §8.5): an innovation smaller than :data:`DEAD_ZONE` of the
   signal (plus its timing error) does not adapt s, one smaller than
@@ -176,12 +196,13 @@ class LearnerState(NamedTuple):
     roll_rad: float
     #: H[β]: the first high-pass of the integrated a_y/V − r
     kinematic: float
-    #: low-pass states of the first high-pass: δ − L1·r/V, L2·r/V, α_F, α_R, ∂α_F/∂s, ∂α_R/∂s,
-    #: ∂α_F/∂P, ∂α_R/∂P (None until the first tick)
+    #: low-pass states of the first high-pass: δ − L1·r/V, L2·r/V and the law's own slips
+    #: α_law,F, α_law,R and their ∂/∂P (s = 1: the learner multiplies by s after the
+    #: filters; None until the first tick)
     first: tuple[float, ...] | None
-    #: low-pass states of the second high-pass of z_F, z_R and the six model signals
+    #: low-pass states of the second high-pass of z_F, z_R and the four law signals
     second: tuple[float, ...]
-    #: the band-passed z_F, z_R, α_F, α_R, ∂α_F/∂s, ∂α_R/∂s, ∂α_F/∂P, ∂α_R/∂P
+    #: the band-passed z_F, z_R, α_law,F, α_law,R, ∂α_law,F/∂P, ∂α_law,R/∂P
     out: tuple[float, ...]
     #: the understeer relation: slow high-pass states and low-passed outputs of
     #: δ − L·r/V, α_F, α_R, ∂α_F/∂s, ∂α_R/∂s, ∂α_F/∂P, ∂α_R/∂P (None until the first tick)
@@ -276,7 +297,7 @@ def initial_learner_state(
         0.0, 0.0, 0.0, var[3],
     )  # fmt: skip
     return LearnerState(
-        theta, cov, p.roll_per_ay * ay_mps2, 0.0, None, (0.0,) * 8, (0.0,) * 8, None, (0.0,) * 7
+        theta, cov, p.roll_per_ay * ay_mps2, 0.0, None, (0.0,) * 6, (0.0,) * 6, None, (0.0,) * 7
     )
 
 
@@ -375,20 +396,26 @@ def _update(
     variance: float,
     signal: float,
     timing: float,
+    peak_observable: bool = True,
 ) -> Sequence[float]:
     """One scalar Kalman measurement update; returns the new covariance (row-major 4×4).
 
     The dead zones: the part of the innovation within :data:`DEAD_ZONE` (for s)
     and :data:`PEAK_DEAD_ZONE` (for P) of the signal does not adapt; for P the
     relation's timing error ``timing`` (:data:`TIMING_ERROR_S` times the signal's
-    rate) is added to its band. Written out on floats: it runs every tick.
+    rate) is added to its band. Where the saturation is not observable
+    (``peak_observable`` false) the measurement is one of s alone: P's regressor
+    is 0 and P does not move. Written out on floats: it runs every tick.
     """
     band = DEAD_ZONE * abs(signal)
     if -band <= innovation <= band:
         return cov
     peak_band = PEAK_DEAD_ZONE * abs(signal) + timing
     e_scale = innovation - band if innovation > 0.0 else innovation + band
-    if innovation > peak_band:
+    if not peak_observable:
+        e_peak = 0.0
+        phi = (phi[0], 0.0, phi[2], 0.0)
+    elif innovation > peak_band:
         e_peak = innovation - peak_band
     elif innovation < -peak_band:
         e_peak = innovation + peak_band
@@ -427,7 +454,7 @@ def _band_pass(
     a_high: float,
     a_low: float,
 ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
-    """The two high-passes and the low-pass of the eight signals (the first two minus H[β])."""
+    """The two high-passes and the low-pass of the six signals (the first two minus H[β])."""
     b_high = 1.0 - a_high
     new_first = [a_high * lp + b_high * x for lp, x in zip(first, raw, strict=True)]
     high = [x - lp for x, lp in zip(raw, new_first, strict=True)]
@@ -441,29 +468,35 @@ def _band_pass(
 def _kinematic_signals(
     state: LearnerState, sig: LearningSignals, p: LearnerParams, dt_s: float, integral: float
 ) -> tuple[float, tuple[float, ...], tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
-    """The kinematic filter (``integral`` = ∫(a_y/V − r) dt over ``dt_s``) and the eight
-    band-passed signals of the two axles."""
+    """The kinematic filter (``integral`` = ∫(a_y/V − r) dt over ``dt_s``), the six
+    band-passed signals of the two axles and this tick's model slips (α, ∂α/∂s, ∂α/∂P of
+    each axle at the current s and P)."""
     v = sig.speed_mps
     r = sig.yaw_rate_radps
     a_high = math.exp(-HIGH_PASS_RADPS * dt_s)
     a_low = 1.0 - math.exp(-LOW_PASS_RADPS * dt_s)
     theta = state.theta
     kinematic = a_high * (state.kinematic + integral)
-    alpha_f, ds_f, dp_f = slip_for_force(
-        sig.force_front_n, sig.load_front_n, p.k2_front_per_rad, theta[0], theta[1]
+    # the law's own slips (s = 1): the relations are linear in s, the learner multiplies
+    # the band-passed law slip by the current s (a band-passed s·α_law would remember the
+    # s of the last second)
+    law_f, _, law_dp_f = slip_for_force(
+        sig.force_front_n, sig.load_front_n, p.k2_front_per_rad, 1.0, theta[1]
     )
-    alpha_r, ds_r, dp_r = slip_for_force(
-        sig.force_rear_n, sig.load_rear_n, p.k2_rear_per_rad, theta[2], theta[3]
+    law_r, _, law_dp_r = slip_for_force(
+        sig.force_rear_n, sig.load_rear_n, p.k2_rear_per_rad, 1.0, theta[3]
     )
     raw = (
         sig.road_wheel_angle_rad - p.lf_m * r / v, p.lr_m * r / v,
-        alpha_f, alpha_r, ds_f, ds_r, dp_f, dp_r,
+        law_f, law_r, law_dp_f, law_dp_r,
     )  # fmt: skip
     previous = raw if state.first is None else state.first
     first, second, out = _band_pass(
         raw, kinematic, previous, state.second, state.out, a_high, a_low
     )
-    return kinematic, first, second, out, (alpha_f, alpha_r, ds_f, ds_r, dp_f, dp_r)
+    s_f, s_r = theta[0], theta[2]
+    model = (s_f * law_f, s_r * law_r, law_f, law_r, s_f * law_dp_f, s_r * law_dp_r)
+    return kinematic, first, second, out, model
 
 
 def _dynamic_roll(
@@ -503,7 +536,7 @@ def learn_step(
             state.theta, state.cov, roll, kinematic, first, second, out, hp, us, elapsed
         )
     theta = list(state.theta)
-    cov = _kalman_updates(theta, state, out, us, model, dt_s, elapsed)
+    cov = _kalman_updates(theta, state, out, us, model, dt_s, elapsed, p)
     return LearnerState(
         _bounded(theta, p), _drifted(cov, theta, p, elapsed), roll, kinematic, first, second,
         out, hp, us,
@@ -518,9 +551,17 @@ def _kalman_updates(
     model: tuple[float, ...],
     dt_s: float,
     elapsed_s: float,
+    p: LearnerParams,
 ) -> Sequence[float]:
     """The measurement updates of the relations that are observable now (theta in place)."""
-    z_f, z_r, y_f, y_r, s_f, s_r, pk_f, pk_r = out
+    z_f, z_r, law_f, law_r, law_dp_f, law_dp_r = out
+    # the kinematic relations' prediction, signal and P-regressor at the current s (the
+    # regressor of s is the band-passed law slip itself)
+    scale_f, scale_r = theta[0], theta[2]
+    y_f, y_r = scale_f * law_f, scale_r * law_r
+    pk_f, pk_r = scale_f * law_dp_f, scale_r * law_dp_r
+    # P's prior deviation: the change of P whose effect on a slip decides its observability
+    peak_std_f, peak_std_r = p.peak_std_front * p.peak_front, p.peak_std_rear * p.peak_rear
     cov: Sequence[float] = state.cov
     # samples per independent one at the low-pass bandwidth: count the information once
     correlated = math.pi / (LOW_PASS_RADPS * elapsed_s)
@@ -531,22 +572,29 @@ def _kalman_updates(
     # only while its axle is slipping now (the filtered signal and the slip itself)
     alpha_f_now, alpha_r_now = model[0], model[1]
     if abs(y_r) > GATE_RAD and abs(alpha_r_now) > GATE_RAD:
-        t_r = timing_per_tick * abs(y_r - state.out[3])
+        t_r = timing_per_tick * scale_r * abs(law_r - state.out[3])
         variance = (floor2 + rel2 * y_r * y_r + t_r * t_r) * correlated
-        cov = _update(theta, cov, (0.0, 0.0, s_r, pk_r), z_r - y_r, variance, y_r, t_r)
+        observable = abs(pk_r) * peak_std_r > RELATIVE_ERROR * abs(y_r)
+        cov = _update(
+            theta, cov, (0.0, 0.0, law_r, pk_r), z_r - y_r, variance, y_r, t_r, observable
+        )
     if abs(y_f) > GATE_RAD and abs(alpha_f_now) > GATE_RAD:
-        t_f = timing_per_tick * abs(y_f - state.out[2])
+        t_f = timing_per_tick * scale_f * abs(law_f - state.out[2])
         variance = (floor2 + rel2 * y_f * y_f + t_f * t_f) * correlated
-        cov = _update(theta, cov, (s_f, pk_f, 0.0, 0.0), z_f - y_f, variance, y_f, t_f)
+        observable = abs(pk_f) * peak_std_f > RELATIVE_ERROR * abs(y_f)
+        cov = _update(
+            theta, cov, (law_f, pk_f, 0.0, 0.0), z_f - y_f, variance, y_f, t_f, observable
+        )
     d_m, af_m, ar_m, dsf_m, dsr_m, dpf_m, dpr_m = us
     size = abs(af_m) + abs(ar_m)
     if size > UNDERSTEER_GATE_RAD:
         t_u = timing_per_tick * abs(d_m - state.understeer_out[0])
         rel = UNDERSTEER_RELATIVE_ERROR * size
         variance = (UNDERSTEER_ERROR_FLOOR_RAD**2 + rel * rel + t_u * t_u) * correlated
-        cov = _update(
-            theta, cov, (dsf_m, dpf_m, -dsr_m, -dpr_m), d_m - (af_m - ar_m), variance, size, t_u
-        )
+        observable = abs(dpf_m) * peak_std_f + abs(dpr_m) * peak_std_r > rel
+        phi = (dsf_m, dpf_m, -dsr_m, -dpr_m)
+        innovation = d_m - (af_m - ar_m)
+        cov = _update(theta, cov, phi, innovation, variance, size, t_u, observable)
     return cov
 
 
