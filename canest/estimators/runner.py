@@ -113,8 +113,9 @@ class ObserverRunner:
     * reversing or below ``min_speed_mps``: flagged invalid, state dropped;
     * a dropped state is re-initialised from the inputs on the first valid
       tick after the required inputs have been valid and consistent for
-      :data:`INIT_STRETCH_S` (flagged ``reset``; ``degraded`` for
-      :data:`SETTLE_S` while the observer converges);
+      :data:`INIT_STRETCH_S`, dated back to the stretch's start (flagged
+      ``reset``; ``degraded`` until :data:`SETTLE_S` after that start while
+      the observer converges);
     * a non-finite state, |β| above ``max_sideslip_deg`` or a tick gap
       longer than ``hold_max_s``: reset and flagged.
 
