@@ -179,7 +179,7 @@ def test_init_start_study_shows_the_wait_costs_no_accuracy() -> None:
     row = out.splitlines()[-1].split()
     assert row[:2] == ["lane-change-105", "2"]
     at_once_rmse, dated_back_rmse = float(row[2]), float(row[5])
-    assert 0.0 < at_once_rmse and abs(dated_back_rmse - at_once_rmse) <= 0.005
+    assert at_once_rmse > 0.0 and abs(dated_back_rmse - at_once_rmse) <= 0.005
 
 
 @pytest.mark.slow
