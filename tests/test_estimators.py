@@ -304,6 +304,20 @@ def test_a_long_tick_gap_reinitialises(steady_turn):
     assert out.sideslip_valid and out.reset
 
 
+def test_a_reinitialisation_after_a_tick_gap_starts_after_the_gap(steady_turn):
+    """The stretch before a gap longer than hold_max_s is not stepped through: the observer
+    starts from the inputs after it, as one that never saw the old ones."""
+    gapped = create_estimator(CONFIG)
+    for s in steady_turn[:20]:
+        gapped.update(s.snapshot, 0.01)
+    after_gap = gapped.update(steady_turn[120].snapshot, 1.0)
+    fresh = create_estimator(CONFIG)
+    fresh.update(steady_turn[119].snapshot, 0.01)
+    first = fresh.update(steady_turn[120].snapshot, 1.0)
+    assert after_gap.reset and first.reset
+    assert after_gap.sideslip_rad == first.sideslip_rad
+
+
 def test_long_ticks_are_substepped_and_stay_stable(steady_turn):
     """A 40 ms tick at 4 m/s would make one explicit Euler step unstable."""
     config = dataclasses.replace(CONFIG)

@@ -275,6 +275,13 @@ class ObserverRunner:
         inputs, stepped through its ticks (the current, last one excepted: the caller steps
         it). Nothing is learned on the way when ``learning`` is paused."""
         stretch = self._recent_inputs
+        # a tick gap longer than hold_max_s (the service stalled, the bus was down) is a new
+        # start: nothing from before it is stepped through
+        hold_max_s = self.section.hold_max_s
+        for i in range(len(stretch) - 1, 0, -1):
+            if stretch[i][1] > hold_max_s:
+                stretch = stretch[i:]
+                break
         core, params = self._core, self.params
         start = stretch[0][0] if stretch else inputs
         if self._learns_tire:
