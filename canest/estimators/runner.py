@@ -113,8 +113,9 @@ class ObserverRunner:
     * reversing or below ``min_speed_mps``: flagged invalid, state dropped;
     * a dropped state is re-initialised from the inputs on the first valid
       tick after the required inputs have been valid and consistent for
-      :data:`INIT_STRETCH_S` (flagged ``reset``; ``degraded`` for
-      :data:`SETTLE_S` while the observer converges);
+      :data:`INIT_STRETCH_S`, dated back to the stretch's start (flagged
+      ``reset``; ``degraded`` until :data:`SETTLE_S` after that start while
+      the observer converges);
     * a non-finite state, |β| above ``max_sideslip_deg`` or a tick gap
       longer than ``hold_max_s``: reset and flagged.
 
@@ -274,6 +275,13 @@ class ObserverRunner:
         inputs, stepped through its ticks (the current, last one excepted: the caller steps
         it). Nothing is learned on the way when ``learning`` is paused."""
         stretch = self._recent_inputs
+        # a tick gap longer than hold_max_s (the service stalled, the bus was down) is a new
+        # start: nothing from before it is stepped through
+        hold_max_s = self.section.hold_max_s
+        for i in range(len(stretch) - 1, 0, -1):
+            if stretch[i][1] > hold_max_s:
+                stretch = stretch[i:]
+                break
         core, params = self._core, self.params
         start = stretch[0][0] if stretch else inputs
         if self._learns_tire:
