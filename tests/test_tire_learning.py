@@ -224,21 +224,21 @@ def _bent_tire_drive(
     return learned_tire(state)
 
 
-def test_the_saturation_is_not_learned_where_it_is_not_observable():
-    """Below about a third of the saturation a change of P within its prior moves the slip
-    less than the relations' modelling error: a tire half again as compliant as the law and
-    bending earlier than it (7 % more slip at 0.35 g) is learned as a compliance, and the
-    first swings' large innovations are not read as a lower saturation (docs/accuracy.md,
-    "The tire learner's prediction"; the learner before moved P to 1.556)."""
+def test_a_compliant_tire_below_the_limit_is_learned_as_a_compliance():
+    """Exact kinematics, a tire half again as compliant as the law and bending earlier than
+    it (7 % more slip at 0.35 g): the compliance is learned (to the bent tire's secant over
+    the weave), the saturation, barely observable this far below the limit, stays within
+    1 % of the law (docs/accuracy.md, "The tire learner's prediction")."""
     params = make_learner_params(
         1.3, 1.5, 25.0, 20.0, math.pi / 2, math.pi / 2, (0.3, 0.3), (0.5, 0.5), 0.0, 0.0
     )
     learned = _bent_tire_drive(params, params, compliance=1.5, bend=1.5, peak_g=0.35)
-    assert learned.peak_ratio_front == math.pi / 2 and learned.peak_ratio_rear == math.pi / 2
-    assert learned.peak_ratio_rear_std == pytest.approx(0.5 * math.pi / 2)  # nothing learned
     # the secant compliance of the bent tire over the weave: 1.5·(1 + 1.5·x²), x ≲ 0.22
     assert learned.stiffness_scale_rear == pytest.approx(1.0 / 1.55, rel=0.05)
     assert learned.stiffness_scale_front == pytest.approx(1.0 / 1.55, rel=0.05)
+    assert learned.stiffness_scale_rear_std < 0.5 * 0.3  # it knows it has learned
+    assert learned.peak_ratio_rear == pytest.approx(math.pi / 2, rel=0.01)
+    assert learned.peak_ratio_front == pytest.approx(math.pi / 2, rel=0.01)
 
 
 def test_learning_off_is_the_configured_law():

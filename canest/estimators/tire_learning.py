@@ -63,17 +63,10 @@ How observability is decided, and how the learning stays honest:
   innovation again and runs on (the calibrated slalom-80, ``docs/calibration.md``),
   and each update of s leaves a transient Δs·α_law in the band-passed signal
   that, in quasi-steady cornering, passes the gate as if it were excitation
-  (``docs/accuracy.md``, "The tire learner's prediction"). The understeer
+  (``docs/accuracy.md``, "The tire learner's prediction": on the everyday drive
+  those transients pulled the saturation to 0.45–0.76). The understeer
   relation keeps its band-passed model slip (made consistent too it learned
   slower in the first swing, measured).
-* The saturation is adapted by a relation only where it is observable in it: where
-  a change of P by its prior deviation moves the relation's slip by more than
-  the relation's relative modelling error (:data:`RELATIVE_ERROR`,
-  :data:`UNDERSTEER_RELATIVE_ERROR`). Below (for canest's law, an axle using less
-  than about a third of its saturation: below ~0.5 g with the user's π/2 law)
-  the law's *shape* error (a real tire bends earlier than the atan) looks like a
-  lower saturation, and learned as one the drive's evidence accumulates into a P
-  that is wrong at the limit; s still learns there.
 * Dead zones (robust adaptive control, e.g. Ioannou & Sun, *Robust Adaptive
   Control*, 1996, §8.5): an innovation smaller than :data:`DEAD_ZONE` of the
   signal (plus its timing error) does not adapt s, one smaller than
@@ -396,26 +389,20 @@ def _update(
     variance: float,
     signal: float,
     timing: float,
-    peak_observable: bool = True,
 ) -> Sequence[float]:
     """One scalar Kalman measurement update; returns the new covariance (row-major 4×4).
 
     The dead zones: the part of the innovation within :data:`DEAD_ZONE` (for s)
     and :data:`PEAK_DEAD_ZONE` (for P) of the signal does not adapt; for P the
     relation's timing error ``timing`` (:data:`TIMING_ERROR_S` times the signal's
-    rate) is added to its band. Where the saturation is not observable
-    (``peak_observable`` false) the measurement is one of s alone: P's regressor
-    is 0 and P does not move. Written out on floats: it runs every tick.
+    rate) is added to its band. Written out on floats: it runs every tick.
     """
     band = DEAD_ZONE * abs(signal)
     if -band <= innovation <= band:
         return cov
     peak_band = PEAK_DEAD_ZONE * abs(signal) + timing
     e_scale = innovation - band if innovation > 0.0 else innovation + band
-    if not peak_observable:
-        e_peak = 0.0
-        phi = (phi[0], 0.0, phi[2], 0.0)
-    elif innovation > peak_band:
+    if innovation > peak_band:
         e_peak = innovation - peak_band
     elif innovation < -peak_band:
         e_peak = innovation + peak_band
@@ -536,7 +523,7 @@ def learn_step(
             state.theta, state.cov, roll, kinematic, first, second, out, hp, us, elapsed
         )
     theta = list(state.theta)
-    cov = _kalman_updates(theta, state, out, us, model, dt_s, elapsed, p)
+    cov = _kalman_updates(theta, state, out, us, model, dt_s, elapsed)
     return LearnerState(
         _bounded(theta, p), _drifted(cov, theta, p, elapsed), roll, kinematic, first, second,
         out, hp, us,
@@ -551,7 +538,6 @@ def _kalman_updates(
     model: tuple[float, ...],
     dt_s: float,
     elapsed_s: float,
-    p: LearnerParams,
 ) -> Sequence[float]:
     """The measurement updates of the relations that are observable now (theta in place)."""
     z_f, z_r, law_f, law_r, law_dp_f, law_dp_r = out
@@ -560,8 +546,6 @@ def _kalman_updates(
     scale_f, scale_r = theta[0], theta[2]
     y_f, y_r = scale_f * law_f, scale_r * law_r
     pk_f, pk_r = scale_f * law_dp_f, scale_r * law_dp_r
-    # P's prior deviation: the change of P whose effect on a slip decides its observability
-    peak_std_f, peak_std_r = p.peak_std_front * p.peak_front, p.peak_std_rear * p.peak_rear
     cov: Sequence[float] = state.cov
     # samples per independent one at the low-pass bandwidth: count the information once
     correlated = math.pi / (LOW_PASS_RADPS * elapsed_s)
@@ -574,27 +558,20 @@ def _kalman_updates(
     if abs(y_r) > GATE_RAD and abs(alpha_r_now) > GATE_RAD:
         t_r = timing_per_tick * scale_r * abs(law_r - state.out[3])
         variance = (floor2 + rel2 * y_r * y_r + t_r * t_r) * correlated
-        observable = abs(pk_r) * peak_std_r > RELATIVE_ERROR * abs(y_r)
-        cov = _update(
-            theta, cov, (0.0, 0.0, law_r, pk_r), z_r - y_r, variance, y_r, t_r, observable
-        )
+        cov = _update(theta, cov, (0.0, 0.0, law_r, pk_r), z_r - y_r, variance, y_r, t_r)
     if abs(y_f) > GATE_RAD and abs(alpha_f_now) > GATE_RAD:
         t_f = timing_per_tick * scale_f * abs(law_f - state.out[2])
         variance = (floor2 + rel2 * y_f * y_f + t_f * t_f) * correlated
-        observable = abs(pk_f) * peak_std_f > RELATIVE_ERROR * abs(y_f)
-        cov = _update(
-            theta, cov, (law_f, pk_f, 0.0, 0.0), z_f - y_f, variance, y_f, t_f, observable
-        )
+        cov = _update(theta, cov, (law_f, pk_f, 0.0, 0.0), z_f - y_f, variance, y_f, t_f)
     d_m, af_m, ar_m, dsf_m, dsr_m, dpf_m, dpr_m = us
     size = abs(af_m) + abs(ar_m)
     if size > UNDERSTEER_GATE_RAD:
         t_u = timing_per_tick * abs(d_m - state.understeer_out[0])
         rel = UNDERSTEER_RELATIVE_ERROR * size
         variance = (UNDERSTEER_ERROR_FLOOR_RAD**2 + rel * rel + t_u * t_u) * correlated
-        observable = abs(dpf_m) * peak_std_f + abs(dpr_m) * peak_std_r > rel
-        phi = (dsf_m, dpf_m, -dsr_m, -dpr_m)
-        innovation = d_m - (af_m - ar_m)
-        cov = _update(theta, cov, phi, innovation, variance, size, t_u, observable)
+        cov = _update(
+            theta, cov, (dsf_m, dpf_m, -dsr_m, -dpr_m), d_m - (af_m - ar_m), variance, size, t_u
+        )
     return cov
 
 
