@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -88,29 +87,27 @@ def _toolchain_missing() -> str | None:
     return None
 
 
-def _worker(pythonpath: Path) -> dict:
-    out = subprocess.run(
-        [sys.executable, "-P", str(BENCH), "--worker", "--steps", "300"],
-        env={**os.environ, "PYTHONPATH": str(pythonpath)},
-        capture_output=True,
-        text=True,
-        check=True,
-        timeout=300,
-    ).stdout
-    return json.loads(out.splitlines()[-1])
-
-
 @pytest.mark.slow
 @pytest.mark.skipif(_toolchain_missing() is not None, reason=str(_toolchain_missing()))
 def test_the_compiled_copy_gives_the_pure_estimates_bit_for_bit(
     tool: ModuleType, tmp_path: Path
 ) -> None:
+    from canest.estimators import REGISTRY
+
     out = tmp_path / "compiled"
     tool.build(out)
     assert tool.stale_files(out) == []
-    pure, compiled = _worker(REPO), _worker(out)
-    assert pure["core_file"].endswith("adaptive_smo.py")
-    assert compiled["core_file"].endswith(".so")
-    assert compiled["estimates_sha256"] == pure["estimates_sha256"]
-    # every registered estimator was run, and timed, in both
-    assert compiled["step_us"].keys() == pure["step_us"].keys() and len(pure["step_us"]) >= 5
+    assert sorted(p.name.split(".")[0] for p in (out / "canest").rglob("*.so")) == sorted(
+        Path(m).stem for m in tool.COMPILED_MODULES
+    )
+    # the benchmark checks it runs a pure and a compiled copy, and compares their estimates
+    bench = subprocess.run(
+        [sys.executable, str(BENCH), "--compiled", str(out), "--rounds", "1", "--steps", "300"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert bench.returncode == 0, bench.stdout + bench.stderr
+    assert "estimates bit-identical" in bench.stdout
+    rows = [line.split()[0] for line in bench.stdout.splitlines() if "step()" in line]
+    assert rows == list(REGISTRY)

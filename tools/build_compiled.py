@@ -48,6 +48,8 @@ DEFAULT_OUT = REPO / "build" / "compiled"
 
 #: the tick path: the observers' functional cores, the tire law, pre-processing, the
 #: stateful wrapper. One mypyc group, so that calls between them are native C calls.
+#: Not ekf_dugoff.py: its numpy matrix algebra is untyped (Any) to mypyc, and compiled it
+#: ran 0.9x the speed of the interpreted one (benchmarks/bench_compiled.py).
 COMPILED_MODULES = (
     "canest/tire.py",
     "canest/estimators/adaptive_smo.py",
@@ -60,7 +62,6 @@ COMPILED_MODULES = (
     "canest/estimators/offsets.py",
     "canest/estimators/bicycle.py",
     "canest/estimators/linear_kf.py",
-    "canest/estimators/ekf_dugoff.py",
     "canest/estimators/kinematic.py",
 )
 
@@ -115,10 +116,13 @@ def build(out: Path, modules: tuple[str, ...] = COMPILED_MODULES, quiet: bool = 
         str(REPO / "pyproject.toml"),
         *modules,
     ]
+    # -ffp-contract=off: GCC's default (=fast) may fuse a*b + c into one FMA instruction where
+    # the target has one (aarch64, x86-64-v3), rounding once where the interpreter rounds
+    # twice: the compiled estimates would then differ from the pure ones in the last bits
+    cflags = (os.environ.get("CFLAGS", "") + " -ffp-contract=off").strip()
+    env = {**os.environ, "PYTHONPATH": "", "CFLAGS": cflags}
     # mypyc's setup() reads a pyproject.toml in its working directory: there is none in out
-    result = subprocess.run(
-        command, cwd=out, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": ""}
-    )
+    result = subprocess.run(command, cwd=out, capture_output=True, text=True, env=env)
     if not quiet or result.returncode:
         sys.stderr.write(result.stdout[-4000:] + result.stderr[-4000:])
     if result.returncode:
