@@ -66,6 +66,29 @@ def test_it_never_replaces_a_directory_that_is_not_a_previous_build(
         tool.build(REPO)
 
 
+def test_the_c_compiler_may_not_fuse_multiply_adds(
+    tool: ModuleType, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # an FMA rounds once where the interpreter rounds twice: with GCC's default contraction
+    # and -march=native on this VM's CPU the compiled estimates differed from the pure ones
+    runs: list[dict] = []
+
+    def fake_mypyc(command, **kwargs):  # type: ignore[no-untyped-def]
+        runs.append(kwargs["env"])
+        return subprocess.CompletedProcess(command, 1, "", "")
+
+    monkeypatch.setattr(tool, "_require_toolchain", lambda: None)
+    monkeypatch.setattr(tool.subprocess, "run", fake_mypyc)
+    monkeypatch.setenv("CFLAGS", "-march=native")
+    with pytest.raises(tool.BuildError, match="mypyc failed"):
+        tool.build(tmp_path / "compiled")
+    assert runs[0]["CFLAGS"].split() == ["-march=native", "-ffp-contract=off"]
+    # a failed build is no build, and may be built again
+    assert tool.main(["--check", "--out", str(tmp_path / "compiled")]) == 1
+    with pytest.raises(tool.BuildError, match="mypyc failed"):
+        tool.build(tmp_path / "compiled")
+
+
 def test_a_copy_whose_sources_changed_is_stale(tool: ModuleType, tmp_path: Path) -> None:
     assert tool.stale_files(tmp_path) == [f"(no build: {tmp_path / tool.MANIFEST})"]
     sources = tool._source_digests(REPO)

@@ -105,6 +105,9 @@ def build(out: Path, modules: tuple[str, ...] = COMPILED_MODULES, quiet: bool = 
             raise BuildError(f"{out} exists and holds no previous build ({MANIFEST}): not touched")
         shutil.rmtree(out)
     out.mkdir(parents=True)
+    # marks the directory as a build of this tool (a failed one can be rebuilt); no sources
+    # recorded, so --check calls it no build until it completes
+    (out / MANIFEST).write_text(json.dumps({"complete": False}) + "\n")
     shutil.copytree(
         REPO / "canest", out / "canest", ignore=shutil.ignore_patterns("__pycache__", "*.so")
     )
