@@ -54,6 +54,19 @@ How observability is decided, and how the learning stays honest:
   reversal that is most of the mismatch), and is multiplied by the number of samples per independent one at the
   low-pass bandwidth (consecutive samples of a filtered signal are not
   independent news).
+* The kinematic relations are linear in s: their prediction is the *current*
+  s times the band-passed law slip bp(α_law), and everything judged against
+  it (the excitation gate, the dead zones, the relative and timing errors)
+  and the saturation's regressor (s·bp(∂α_law/∂P)) are scaled by it too.
+  Band-passing the model slip s·α_law instead would keep the s of the last
+  second in the filter's memory: after a fast change the learner sees the same
+  innovation again and runs on (the calibrated slalom-80, ``docs/calibration.md``),
+  and each update of s leaves a transient Δs·α_law in the band-passed signal
+  that, in quasi-steady cornering, passes the gate as if it were excitation
+  (``docs/accuracy.md``, "The tire learner's prediction": on the everyday drive
+  those transients pulled the saturation to 0.45–0.76). The understeer
+  relation keeps its band-passed model slip (made consistent too it learned
+  slower in the first swing, measured).
 * Dead zones (robust adaptive control, e.g. Ioannou & Sun, *Robust Adaptive
   Control*, 1996, §8.5): an innovation smaller than :data:`DEAD_ZONE` of the
   signal (plus its timing error) does not adapt s, one smaller than
@@ -176,12 +189,13 @@ class LearnerState(NamedTuple):
     roll_rad: float
     #: H[β]: the first high-pass of the integrated a_y/V − r
     kinematic: float
-    #: low-pass states of the first high-pass: δ − L1·r/V, L2·r/V, α_F, α_R, ∂α_F/∂s, ∂α_R/∂s,
-    #: ∂α_F/∂P, ∂α_R/∂P (None until the first tick)
+    #: low-pass states of the first high-pass: δ − L1·r/V, L2·r/V and the law's own slips
+    #: α_law,F, α_law,R and their ∂/∂P (s = 1: the learner multiplies by s after the
+    #: filters; None until the first tick)
     first: tuple[float, ...] | None
-    #: low-pass states of the second high-pass of z_F, z_R and the six model signals
+    #: low-pass states of the second high-pass of z_F, z_R and the four law signals
     second: tuple[float, ...]
-    #: the band-passed z_F, z_R, α_F, α_R, ∂α_F/∂s, ∂α_R/∂s, ∂α_F/∂P, ∂α_R/∂P
+    #: the band-passed z_F, z_R, α_law,F, α_law,R, ∂α_law,F/∂P, ∂α_law,R/∂P
     out: tuple[float, ...]
     #: the understeer relation: slow high-pass states and low-passed outputs of
     #: δ − L·r/V, α_F, α_R, ∂α_F/∂s, ∂α_R/∂s, ∂α_F/∂P, ∂α_R/∂P (None until the first tick)
@@ -276,7 +290,7 @@ def initial_learner_state(
         0.0, 0.0, 0.0, var[3],
     )  # fmt: skip
     return LearnerState(
-        theta, cov, p.roll_per_ay * ay_mps2, 0.0, None, (0.0,) * 8, (0.0,) * 8, None, (0.0,) * 7
+        theta, cov, p.roll_per_ay * ay_mps2, 0.0, None, (0.0,) * 6, (0.0,) * 6, None, (0.0,) * 7
     )
 
 
@@ -427,7 +441,7 @@ def _band_pass(
     a_high: float,
     a_low: float,
 ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
-    """The two high-passes and the low-pass of the eight signals (the first two minus H[β])."""
+    """The two high-passes and the low-pass of the six signals (the first two minus H[β])."""
     b_high = 1.0 - a_high
     new_first = [a_high * lp + b_high * x for lp, x in zip(first, raw, strict=True)]
     high = [x - lp for x, lp in zip(raw, new_first, strict=True)]
@@ -441,29 +455,35 @@ def _band_pass(
 def _kinematic_signals(
     state: LearnerState, sig: LearningSignals, p: LearnerParams, dt_s: float, integral: float
 ) -> tuple[float, tuple[float, ...], tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
-    """The kinematic filter (``integral`` = ∫(a_y/V − r) dt over ``dt_s``) and the eight
-    band-passed signals of the two axles."""
+    """The kinematic filter (``integral`` = ∫(a_y/V − r) dt over ``dt_s``), the six
+    band-passed signals of the two axles and this tick's model slips (α, ∂α/∂s, ∂α/∂P of
+    each axle at the current s and P)."""
     v = sig.speed_mps
     r = sig.yaw_rate_radps
     a_high = math.exp(-HIGH_PASS_RADPS * dt_s)
     a_low = 1.0 - math.exp(-LOW_PASS_RADPS * dt_s)
     theta = state.theta
     kinematic = a_high * (state.kinematic + integral)
-    alpha_f, ds_f, dp_f = slip_for_force(
-        sig.force_front_n, sig.load_front_n, p.k2_front_per_rad, theta[0], theta[1]
+    # the law's own slips (s = 1): the relations are linear in s, the learner multiplies
+    # the band-passed law slip by the current s (a band-passed s·α_law would remember the
+    # s of the last second)
+    law_f, _, law_dp_f = slip_for_force(
+        sig.force_front_n, sig.load_front_n, p.k2_front_per_rad, 1.0, theta[1]
     )
-    alpha_r, ds_r, dp_r = slip_for_force(
-        sig.force_rear_n, sig.load_rear_n, p.k2_rear_per_rad, theta[2], theta[3]
+    law_r, _, law_dp_r = slip_for_force(
+        sig.force_rear_n, sig.load_rear_n, p.k2_rear_per_rad, 1.0, theta[3]
     )
     raw = (
         sig.road_wheel_angle_rad - p.lf_m * r / v, p.lr_m * r / v,
-        alpha_f, alpha_r, ds_f, ds_r, dp_f, dp_r,
+        law_f, law_r, law_dp_f, law_dp_r,
     )  # fmt: skip
     previous = raw if state.first is None else state.first
     first, second, out = _band_pass(
         raw, kinematic, previous, state.second, state.out, a_high, a_low
     )
-    return kinematic, first, second, out, (alpha_f, alpha_r, ds_f, ds_r, dp_f, dp_r)
+    s_f, s_r = theta[0], theta[2]
+    model = (s_f * law_f, s_r * law_r, law_f, law_r, s_f * law_dp_f, s_r * law_dp_r)
+    return kinematic, first, second, out, model
 
 
 def _dynamic_roll(
@@ -520,7 +540,12 @@ def _kalman_updates(
     elapsed_s: float,
 ) -> Sequence[float]:
     """The measurement updates of the relations that are observable now (theta in place)."""
-    z_f, z_r, y_f, y_r, s_f, s_r, pk_f, pk_r = out
+    z_f, z_r, law_f, law_r, law_dp_f, law_dp_r = out
+    # the kinematic relations' prediction, signal and P-regressor at the current s (the
+    # regressor of s is the band-passed law slip itself)
+    scale_f, scale_r = theta[0], theta[2]
+    y_f, y_r = scale_f * law_f, scale_r * law_r
+    pk_f, pk_r = scale_f * law_dp_f, scale_r * law_dp_r
     cov: Sequence[float] = state.cov
     # samples per independent one at the low-pass bandwidth: count the information once
     correlated = math.pi / (LOW_PASS_RADPS * elapsed_s)
@@ -531,13 +556,13 @@ def _kalman_updates(
     # only while its axle is slipping now (the filtered signal and the slip itself)
     alpha_f_now, alpha_r_now = model[0], model[1]
     if abs(y_r) > GATE_RAD and abs(alpha_r_now) > GATE_RAD:
-        t_r = timing_per_tick * abs(y_r - state.out[3])
+        t_r = timing_per_tick * scale_r * abs(law_r - state.out[3])
         variance = (floor2 + rel2 * y_r * y_r + t_r * t_r) * correlated
-        cov = _update(theta, cov, (0.0, 0.0, s_r, pk_r), z_r - y_r, variance, y_r, t_r)
+        cov = _update(theta, cov, (0.0, 0.0, law_r, pk_r), z_r - y_r, variance, y_r, t_r)
     if abs(y_f) > GATE_RAD and abs(alpha_f_now) > GATE_RAD:
-        t_f = timing_per_tick * abs(y_f - state.out[2])
+        t_f = timing_per_tick * scale_f * abs(law_f - state.out[2])
         variance = (floor2 + rel2 * y_f * y_f + t_f * t_f) * correlated
-        cov = _update(theta, cov, (s_f, pk_f, 0.0, 0.0), z_f - y_f, variance, y_f, t_f)
+        cov = _update(theta, cov, (law_f, pk_f, 0.0, 0.0), z_f - y_f, variance, y_f, t_f)
     d_m, af_m, ar_m, dsf_m, dsr_m, dpf_m, dpr_m = us
     size = abs(af_m) + abs(ar_m)
     if size > UNDERSTEER_GATE_RAD:
