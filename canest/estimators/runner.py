@@ -55,7 +55,7 @@ LEARNING_PAUSE_S = 2.0
 #: along; a sample that is garbage is one step among the stretch's (the observer forgets it)
 #: and a stretch is only accepted once every sample in it passed the change checks against
 #: the one before. Started at the stretch's end instead (as until 2026-12), the tire learner
-#: missed the first 0.1 s of a transient and its filters started mid-transient: under user
+#: missed the first 0.1 s of a transient (and its filters started mid-transient): under user
 #: knowledge β RMSE in the 105 km/h lane change rose 0.040 -> 0.120 deg (seed 2); so does a
 #: start from the median of the first three ticks move it (0.040 -> 0.070 deg), within the
 #: noise: the learner's outcome is that sensitive to where it starts (docs/accuracy.md).
