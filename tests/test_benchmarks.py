@@ -23,16 +23,21 @@ def bench(*args: str, timeout: float = 120.0) -> str:
     return done.stdout
 
 
-@pytest.mark.slow
-def test_offline_replay_benchmark(tmp_path: Path) -> None:
-    log = tmp_path / "drive.log"
+def drive_log_file(path: Path, seconds: float) -> Path:
+    """``seconds`` of the service tests' drive written as a candump log at ``path``."""
     from service_helpers import drive_log
 
     from canest.logs.frames import write_frames
 
+    write_frames(path, drive_log(seconds))
+    return path
+
+
+@pytest.mark.slow
+def test_offline_replay_benchmark(tmp_path: Path) -> None:
     # 20 s of drive: the log process's start-up (~0.5 s of imports, seconds on a loaded
     # machine) must not decide the ratio
-    write_frames(log, drive_log(20.0))
+    log = drive_log_file(tmp_path / "drive.log", 20.0)
     rows_path = tmp_path / "rows.json"
     out = bench("benchmarks/bench_offline.py", "--input", str(log), "--repeat", "1",
                 "--estimator", "kinematic", "--json", str(rows_path))  # fmt: skip
@@ -46,12 +51,7 @@ def test_offline_replay_benchmark(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_cpu_benchmark_runs_canest_and_the_naive_replay_on_the_same_log(tmp_path: Path) -> None:
-    log = tmp_path / "drive.log"
-    from service_helpers import drive_log
-
-    from canest.logs.frames import write_frames
-
-    write_frames(log, drive_log(3.0))
+    log = drive_log_file(tmp_path / "drive.log", 3.0)
     rows_path = tmp_path / "rows.json"
     out = bench("benchmarks/bench_offline_cpu.py", "--input", str(log), "--repeat", "1",
                 "--json", str(rows_path), timeout=300)  # fmt: skip
@@ -63,12 +63,7 @@ def test_cpu_benchmark_runs_canest_and_the_naive_replay_on_the_same_log(tmp_path
 
 @pytest.mark.slow
 def test_split_benchmark_reports_the_replay_and_the_log_process(tmp_path: Path) -> None:
-    log = tmp_path / "drive.log"
-    from service_helpers import drive_log
-
-    from canest.logs.frames import write_frames
-
-    write_frames(log, drive_log(3.0))
+    log = drive_log_file(tmp_path / "drive.log", 3.0)
     rows_path = tmp_path / "rows.json"
     out = bench("benchmarks/bench_offline_split.py", "--input", str(log), "--repeat", "1",
                 "--out-dir", str(tmp_path), "--json", str(rows_path), timeout=300)  # fmt: skip
@@ -80,12 +75,8 @@ def test_split_benchmark_reports_the_replay_and_the_log_process(tmp_path: Path) 
 
 def test_the_naive_replay_writes_a_log_that_the_mcap_library_reads(tmp_path: Path) -> None:
     from mcap.reader import make_reader
-    from service_helpers import drive_log
 
-    from canest.logs.frames import write_frames
-
-    log, out = tmp_path / "drive.log", tmp_path / "naive.mcap"
-    write_frames(log, drive_log(1.0))
+    log, out = drive_log_file(tmp_path / "drive.log", 1.0), tmp_path / "naive.mcap"
     assert "ticks" in bench("benchmarks/naive_replay.py", str(log), "--output", str(out))
     with out.open("rb") as f:
         topics = {channel.topic for _s, channel, _m in make_reader(f).iter_messages()}
